@@ -1,0 +1,51 @@
+# dmp_handover: two commands on a fresh machine with Python 3.11 and make.
+#   make demo   creates .venv if missing, installs, runs the main job
+#   make test   same setup, runs the whole test suite
+PYTHON ?= python3.11
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export MPLBACKEND := Agg
+
+.PHONY: demo test lint bench figures evaluate bags colcon clean
+
+$(BIN)/python:
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (need Python 3.11; set PYTHON=...)"; exit 2; }
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(BIN)/python requirements.txt setup.py package.xml
+	$(BIN)/python -m pip install --upgrade pip
+	$(BIN)/python -m pip install -r requirements.txt
+	$(BIN)/python -m pip install --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/dmp-handover demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+figures: $(STAMP)
+	$(BIN)/dmp-handover figures
+
+evaluate: $(STAMP)
+	$(BIN)/dmp-handover evaluate
+
+bags: $(STAMP)
+	$(BIN)/dmp-handover make-bags --seed 0 --out bags
+
+bench: $(STAMP)
+	$(BIN)/dmp-handover bench
+
+# the ROS user's path: colcon build into ./build ./install
+colcon: $(STAMP)
+	. $(BIN)/activate && colcon build --symlink-install
+
+clean:
+	rm -rf build install log out .pytest_cache

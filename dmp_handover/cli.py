@@ -1,0 +1,135 @@
+"""The ``dmp-handover`` command and its subcommands (CONTRACTS.md section 4).
+
+Each subcommand parses its arguments here and hands the work to library code; heavy modules are
+imported lazily so that ``dmp-handover --help`` is instant. Bad input (``ValueError``, missing
+files) is reported on one line on stderr with exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+DEFAULT_OUT = Path("out")
+
+
+def bundled_bags_dir() -> Path:
+    """The directory holding the bundled recordings (``bags/`` of the source tree or share)."""
+    from dmp_handover.resources import bags_dir
+
+    return bags_dir()
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from dmp_handover.experiment.figures import write_paper_figures
+
+    paths = write_paper_figures(Path(args.out))
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _cmd_make_bags(args: argparse.Namespace) -> int:
+    from dmp_handover.recordings.synthesis import make_bags
+
+    paths = make_bags(Path(args.out), seed=args.seed, count=args.count)
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from dmp_handover.experiment.evaluate import run_evaluation
+
+    run_evaluation(
+        bags=[Path(b) for b in args.bags] or None,
+        demo=Path(args.demo) if args.demo else None,
+        out_dir=Path(args.out),
+    )
+    return 0
+
+
+def _cmd_learn(args: argparse.Namespace) -> int:
+    from dmp_handover.experiment.learn import learn_from_bag
+
+    path = learn_from_bag(Path(args.bag), subject=args.subject, out_file=Path(args.out))
+    print(path)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from dmp_handover.orchestration import run_demo
+
+    run_demo(bag=Path(args.bag) if args.bag else None, out_dir=Path(args.out))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from dmp_handover.bench import run_bench
+
+    run_bench(out_dir=Path(args.out), quick=args.quick)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dmp-handover``."""
+    parser = argparse.ArgumentParser(
+        prog="dmp-handover",
+        description="Human-robot handover with Dynamic Movement Primitives (KUKA LWR 4+).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("demo", help="run the whole ROS 2 graph over a recording and evaluate it")
+    p.add_argument("--bag", help="recording to replay (default: the bundled demo sequence)")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "demo"), help="output directory")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("evaluate", help="the paper's experiment without ROS (section IV)")
+    p.add_argument("bags", nargs="*", help="recordings to drive the DMP with (default: bundled)")
+    p.add_argument("--demo", help="recording to learn from (default: the bundled demonstration)")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "evaluate"), help="output directory")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("figures", help="regenerate the paper's Figs 1-6 from the library")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "figures"), help="output directory")
+    p.set_defaults(func=_cmd_figures)
+
+    p = sub.add_parser("make-bags", help="synthesise human-human handover recordings")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "bags"), help="output directory")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0: the bundled set)")
+    p.add_argument("--count", type=int, default=None, help="number of sequences")
+    p.set_defaults(func=_cmd_make_bags)
+
+    p = sub.add_parser("learn", help="learn a DMP from a recording and write its YAML")
+    p.add_argument("bag", help="recording to learn from")
+    p.add_argument("--subject", default="receiver", choices=["receiver", "giver"])
+    p.add_argument("--out", default=str(DEFAULT_OUT / "dmp.yaml"), help="DMP YAML file")
+    p.set_defaults(func=_cmd_learn)
+
+    p = sub.add_parser("bench", help="benchmarks against peers and the real-time budget")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")
+    p.add_argument("--quick", action="store_true", help="short runs (CI)")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``dmp-handover``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError) as exc:
+        message = " ".join(str(exc).split())
+        print(f"dmp-handover {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""ament_python / setuptools build of dmp_handover.
+
+Works with ``colcon build`` (executables in ``lib/dmp_handover`` for ``ros2 run``) and with
+``pip install`` (console scripts in the environment's ``bin``).
+"""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "dmp_handover"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    package_data={
+        PACKAGE: ["kinematics/urdf/*.urdf", "data/*.yaml"],
+    },
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        *[
+            (f"share/{PACKAGE}/{d}", glob(f"{d}/*"))
+            for d in sorted({p.rsplit("/", 1)[0] for p in glob("bags/*/*")})
+        ],
+        (f"share/{PACKAGE}/bags", glob("bags/*.md") + glob("bags/*.json")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="dmp_handover developers",
+    maintainer_email="dev@dmp-handover.invalid",
+    description="Human-robot handover with Dynamic Movement Primitives on a KUKA LWR 4+",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    python_requires=">=3.10",
+    entry_points={
+        "console_scripts": [
+            "dmp-handover = dmp_handover.cli:main",
+            "skeleton_adapter = dmp_handover.nodes.skeleton_adapter:main",
+            "dmp_node = dmp_handover.nodes.dmp_node:main",
+            "lwr_driver = dmp_handover.nodes.lwr_driver:main",
+            "bag_replay = dmp_handover.nodes.bag_replay:main",
+            "robot_recorder = dmp_handover.nodes.recorder:main",
+        ],
+    },
+)
