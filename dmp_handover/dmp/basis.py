@@ -1,0 +1,102 @@
+"""Gaussian basis functions in phase space and the normalised forcing term (eq 2, 3, 8)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dmp_handover.dmp.phase import phase
+
+# Neighbouring Gaussians cross at half their height: exp(-h (dc/2)^2) = 1/2.
+_CROSSING_HEIGHT = 0.5
+
+
+@dataclass(frozen=True)
+class GaussianBasis:
+    r"""Gaussian basis functions of the phase, centres spread evenly in time (eq 3).
+
+    .. math::
+
+        \psi_i(s) = \exp\left(-h_i (s - c_i)^2\right)
+
+    The centres are the phases of ``n_basis`` instants spread evenly over :math:`[0, \tau]`,
+    :math:`c_i = e^{-\alpha t_i/\tau}` with :math:`t_i = i\,\tau/(N-1)`, so the basis covers the
+    motion uniformly in time although the phase decays exponentially. Each width follows the
+    spacing to the next centre, :math:`h_i = 4 \ln 2 / (c_{i+1} - c_i)^2`: neighbours cross at
+    half height (the last width repeats the previous spacing).
+
+    Parameters
+    ----------
+    n_basis : int
+        Number of basis functions N, >= 1.
+    alpha : float
+        Decay rate of the canonical system (eq 4) that the centres follow.
+    """
+
+    n_basis: int
+    alpha: float
+
+    @property
+    def centres(self) -> NDArray[np.float64]:
+        """Centres :math:`c_i` in phase, shape (N,), decreasing from 1."""
+        if self.n_basis == 1:
+            return np.ones(1)
+        return phase(np.linspace(0.0, 1.0, self.n_basis), 1.0, self.alpha)
+
+    @property
+    def widths(self) -> NDArray[np.float64]:
+        """Widths :math:`h_i`, shape (N,)."""
+        c = self.centres
+        if self.n_basis == 1:
+            return np.ones(1)
+        spacing = np.abs(np.diff(c))
+        spacing = np.append(spacing, spacing[-1])
+        return 4.0 * np.log(1.0 / _CROSSING_HEIGHT) / spacing**2
+
+    def activations(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Basis activations :math:`\\psi_i(s)` (eq 3), shape (len(s), N)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        return np.exp(-self.widths * (s[:, None] - self.centres) ** 2)
+
+    def normalised(self, s: ArrayLike) -> NDArray[np.float64]:
+        r"""Normalised activations :math:`\psi_i(s) / \sum_j \psi_j(s)`, shape (len(s), N).
+
+        Rows sum to one. Far outside the centres every Gaussian underflows; the activations are
+        computed relative to the largest one so that the nearest centre then takes the whole
+        weight instead of dividing 0 by 0.
+        """
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        exponent = -self.widths * (s[:, None] - self.centres) ** 2
+        psi = np.exp(exponent - exponent.max(axis=1, keepdims=True))
+        return psi / psi.sum(axis=1, keepdims=True)
+
+
+def forcing_shape(
+    basis: GaussianBasis, weights: NDArray[np.float64], s: ArrayLike
+) -> NDArray[np.float64]:
+    r"""The normalised weighted sum of basis functions (eq 2, eq 8).
+
+    .. math::
+
+        F(s) = \frac{\sum_{i=1}^N \psi_i(s) w_i}{\sum_{i=1}^N \psi_i(s)}
+
+    The original and bio-inspired DMP use :math:`f(s) = s F(s)`, which fades with the phase;
+    the decoupled DMP uses :math:`f_w(s) = F(s)` directly (eq 8), its fading being done by the
+    weighting :math:`1 - w_g` instead.
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+        The basis functions.
+    weights : ndarray, shape (d, N)
+        One row of weights per dimension.
+    s : array_like, shape (n,)
+        Phase values.
+
+    Returns
+    -------
+    F : ndarray, shape (n, d)
+    """
+    return basis.normalised(s) @ np.asarray(weights, dtype=float).T

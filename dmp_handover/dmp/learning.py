@@ -1,0 +1,152 @@
+"""Learning from one demonstration: derivatives of the samples and the forcing-term fit."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+from scipy.linalg import solve
+from scipy.signal import savgol_filter
+
+from dmp_handover.dmp.basis import GaussianBasis
+
+Array = NDArray[np.float64]
+
+#: Half-window of the Savitzky-Golay differentiator, seconds (see demonstration_derivatives).
+DEFAULT_DERIVATIVE_WINDOW_S = 0.04
+DEFAULT_POLYORDER = 3
+# Relative tolerance under which sample intervals count as uniform.
+_UNIFORM_RTOL = 1e-6
+
+
+def uniform_resample(t: Array, y: Array) -> tuple[Array, Array]:
+    """Resample a demonstration onto a uniform grid at its median sample interval.
+
+    Uniformly sampled input is returned unchanged. Otherwise (mocap jitter, dropped samples) a
+    cubic spline through the samples is evaluated on ``t[0] + k * dt`` up to ``t[-1]``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Strictly increasing times (s).
+    y : ndarray, shape (T, d)
+
+    Returns
+    -------
+    t_uniform : ndarray, shape (M,)
+    y_uniform : ndarray, shape (M, d)
+    """
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if np.all(np.abs(dt - step) <= _UNIFORM_RTOL * step):
+        return t, y
+    count = round((t[-1] - t[0]) / step) + 1
+    t_uniform = np.linspace(t[0], t[-1], count)
+    return t_uniform, CubicSpline(t, y, axis=0)(t_uniform)
+
+
+def demonstration_derivatives(
+    t: Array,
+    y: Array,
+    window_s: float = DEFAULT_DERIVATIVE_WINDOW_S,
+    polyorder: int = DEFAULT_POLYORDER,
+) -> tuple[Array, Array, Array, Array]:
+    r"""Position, velocity and acceleration of a demonstration, robust to mocap noise.
+
+    Method: a Savitzky-Golay differentiator (Savitzky & Golay 1964), i.e. a least-squares fit
+    of a polynomial of degree ``polyorder`` over a sliding window of :math:`\pm` ``window_s``,
+    whose value and derivatives at the window's centre give :math:`x, \dot x, \ddot x`. Why:
+
+    - it is a smoothing differentiator with a known, local bias (zero for polynomials up to
+      ``polyorder``) and a noise gain that falls with the window length: twice-differentiating
+      raw 100 Hz mocap with sub-millimetre noise by finite differences amplifies the noise by
+      :math:`1/\Delta t^2 = 10^4`, which a 80 ms window reduces by orders of magnitude while
+      the bias on a human reach (about 1 s long, so its 4th derivative is small) stays well
+      under a per cent of the peak acceleration;
+    - non-uniform sampling and short gaps are handled first by a cubic spline onto a uniform
+      grid at the median interval (:func:`uniform_resample`): the spline interpolates, it
+      does not smooth, so the filter still sees the data;
+    - it is a few vectorised convolutions, cheap enough to relearn on line.
+
+    Near the ends the polynomial of the first/last window is used (``mode="interp"``).
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Strictly increasing sample times (s).
+    y : ndarray, shape (T, d)
+        Samples.
+    window_s : float
+        Half-length of the fitting window, seconds. The window holds at least
+        ``polyorder + 2`` samples (rounded up to odd) and at most all of them.
+    polyorder : int
+        Degree of the local polynomial.
+
+    Returns
+    -------
+    t_u, x, xd, xdd : ndarray
+        Uniform sample times (M,), and position, velocity, acceleration (M, d).
+    """
+    t_u, y_u = uniform_resample(t, y)
+    count = len(t_u)
+    dt = (t_u[-1] - t_u[0]) / (count - 1)
+    window = 2 * round(window_s / dt) + 1
+    minimum = polyorder + 2 + (polyorder + 2 + 1) % 2
+    window = max(window, minimum)
+    if window > count:
+        window = count if count % 2 else count - 1
+    order = min(polyorder, window - 1)
+    kwargs = {"window_length": window, "polyorder": order, "axis": 0, "mode": "interp"}
+    x = savgol_filter(y_u, deriv=0, **kwargs)
+    xd = savgol_filter(y_u, deriv=1, delta=dt, **kwargs)
+    xdd = savgol_filter(y_u, deriv=2, delta=dt, **kwargs) if order >= 2 else np.zeros_like(y_u)
+    return t_u, x, xd, xdd
+
+
+def fit_forcing_weights(
+    basis: GaussianBasis, s: Array, multiplier: Array, target: Array,
+    regularization: float = 1e-10,
+) -> Array:
+    r"""Least-squares weights of the forcing shape, one dimension at a time.
+
+    Solves, for each dimension :math:`j`,
+
+    .. math::
+
+        \min_{w_j} \sum_k \left(m_{kj}\, \phi(s_k)^\top w_j - b_{kj}\right)^2
+        + \lambda \lVert w_j \rVert^2
+
+    with :math:`\phi` the normalised basis (eq 2, 8), :math:`m` the multiplier of the forcing
+    shape in the transformation system and :math:`b` the rest of the demonstrated dynamics.
+    For the decoupled DMP :math:`m = 1 - w_g`: this is eq 10 multiplied through by
+    :math:`1 - w_g` instead of divided by it. Dividing (eq 10 as written) turns every sample
+    near the end, where :math:`1 - w_g \approx 10^{-3}`, into a target amplified a
+    thousandfold, noise included, although :math:`f_w` there has almost no effect on the
+    motion; multiplying through weights each sample by its actual influence on the dynamics,
+    is the same fit where the data determine :math:`f_w`, and never divides by zero. The tiny
+    ridge :math:`\lambda` (relative to the Gram matrix's scale) only makes basis functions
+    that no sample excites well defined (weight 0).
+
+    Parameters
+    ----------
+    basis : GaussianBasis
+    s : ndarray, shape (n,)
+        Phase at the samples.
+    multiplier, target : ndarray, shape (n, d)
+    regularization : float
+        Relative ridge :math:`\lambda / \operatorname{mean}\operatorname{diag}(A^\top A)`.
+
+    Returns
+    -------
+    weights : ndarray, shape (d, N)
+    """
+    phi = basis.normalised(s)
+    n_dims = target.shape[1]
+    weights = np.empty((n_dims, basis.n_basis))
+    for j in range(n_dims):  # d is 1-3: one N x N solve each
+        design = phi * multiplier[:, j : j + 1]
+        gram = design.T @ design
+        ridge = regularization * (np.trace(gram) / basis.n_basis) + 1e-300
+        gram[np.diag_indices_from(gram)] += ridge
+        weights[j] = solve(gram, design.T @ target[:, j], assume_a="pos", check_finite=False)
+    return weights
