@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,23 +37,19 @@ class GaussianBasis:
 
     n_basis: int
     alpha: float
+    centres: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    widths: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
-    @property
-    def centres(self) -> NDArray[np.float64]:
-        """Centres :math:`c_i` in phase, shape (N,), decreasing from 1."""
+    def __post_init__(self) -> None:
         if self.n_basis == 1:
-            return np.ones(1)
-        return phase(np.linspace(0.0, 1.0, self.n_basis), 1.0, self.alpha)
-
-    @property
-    def widths(self) -> NDArray[np.float64]:
-        """Widths :math:`h_i`, shape (N,)."""
-        c = self.centres
-        if self.n_basis == 1:
-            return np.ones(1)
-        spacing = np.abs(np.diff(c))
-        spacing = np.append(spacing, spacing[-1])
-        return 4.0 * np.log(1.0 / _CROSSING_HEIGHT) / spacing**2
+            centres = widths = np.ones(1)
+        else:
+            centres = phase(np.linspace(0.0, 1.0, self.n_basis), 1.0, self.alpha)
+            spacing = np.abs(np.diff(centres))
+            spacing = np.append(spacing, spacing[-1])
+            widths = 4.0 * np.log(1.0 / _CROSSING_HEIGHT) / spacing**2
+        object.__setattr__(self, "centres", centres)  # centres c_i, decreasing from 1
+        object.__setattr__(self, "widths", widths)  # widths h_i
 
     def activations(self, s: ArrayLike) -> NDArray[np.float64]:
         """Basis activations :math:`\\psi_i(s)` (eq 3), shape (len(s), N)."""
@@ -68,9 +64,16 @@ class GaussianBasis:
         weight instead of dividing 0 by 0.
         """
         s = np.atleast_1d(np.asarray(s, dtype=float))
-        exponent = -self.widths * (s[:, None] - self.centres) ** 2
-        psi = np.exp(exponent - exponent.max(axis=1, keepdims=True))
-        return psi / psi.sum(axis=1, keepdims=True)
+        exponent = s[:, None] - self.centres
+        exponent *= exponent
+        exponent *= -self.widths
+        exponent -= exponent.max(axis=1, keepdims=True)
+        # below e^-60 an activation is nothing next to the largest one (which is 1 here);
+        # clipping avoids the slow underflow path of exp
+        np.maximum(exponent, -60.0, out=exponent)
+        psi = np.exp(exponent, out=exponent)
+        psi /= psi.sum(axis=1, keepdims=True)
+        return psi
 
 
 def forcing_shape(

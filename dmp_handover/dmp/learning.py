@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 from scipy.linalg import solve
-from scipy.signal import savgol_filter
+from scipy.ndimage import correlate1d
 
 from dmp_handover.dmp.basis import GaussianBasis
 
@@ -68,7 +70,8 @@ def demonstration_derivatives(
       does not smooth, so the filter still sees the data;
     - it is a few vectorised convolutions, cheap enough to relearn on line.
 
-    Near the ends the polynomial of the first/last window is used (``mode="interp"``).
+    Near the ends the polynomial of the first/last window is used (as scipy's
+    ``savgol_filter(mode="interp")``, with the operators cached per window).
 
     Parameters
     ----------
@@ -96,11 +99,46 @@ def demonstration_derivatives(
     if window > count:
         window = count if count % 2 else count - 1
     order = min(polyorder, window - 1)
-    kwargs = {"window_length": window, "polyorder": order, "axis": 0, "mode": "interp"}
-    x = savgol_filter(y_u, deriv=0, **kwargs)
-    xd = savgol_filter(y_u, deriv=1, delta=dt, **kwargs)
-    xdd = savgol_filter(y_u, deriv=2, delta=dt, **kwargs) if order >= 2 else np.zeros_like(y_u)
-    return t_u, x, xd, xdd
+    interior, left, right = _savgol_operators(window, order)
+    half = window // 2
+    out = np.empty((3, count, y_u.shape[1]))
+    # interior: a correlation with each derivative's coefficients
+    for k in range(3):
+        correlate1d(y_u, interior[k], axis=0, output=out[k], mode="nearest")
+    # edges: the polynomial of the first / last window, evaluated at the edge samples
+    out[:, :half] = np.einsum("kzw,wd->kzd", left, y_u[:window])
+    out[:, count - half :] = np.einsum("kzw,wd->kzd", right, y_u[count - window :])
+    out[1] /= dt
+    out[2] /= dt * dt
+    return t_u, out[0], out[1], out[2]
+
+
+@lru_cache(maxsize=32)
+def _savgol_operators(window: int, order: int) -> tuple[Array, Array, Array]:
+    """Savitzky-Golay operators at unit spacing for derivatives 0, 1, 2.
+
+    Returns the interior coefficients (3, window) applied to a centred window, and the edge
+    operators (3, window // 2, window) for the first and last half-windows.
+    """
+    half = window // 2
+    positions = np.arange(-half, half + 1, dtype=float)
+    vandermonde = positions[:, None] ** np.arange(order + 1)
+    coefficients = np.linalg.pinv(vandermonde)  # polynomial coefficients from samples
+
+    def evaluate(points: Array) -> Array:
+        ops = np.zeros((3, len(points), window))
+        for k in range(order + 1):
+            ops[0] += np.outer(points**k, coefficients[k])
+            if k >= 1:
+                ops[1] += k * np.outer(points ** (k - 1), coefficients[k])
+            if k >= 2:
+                ops[2] += k * (k - 1) * np.outer(points ** (k - 2), coefficients[k])
+        return ops
+
+    interior = evaluate(np.zeros(1))[:, 0, :]
+    left = evaluate(positions[:half])
+    right = evaluate(positions[half + 1 :])
+    return interior, left, right
 
 
 def fit_forcing_weights(
@@ -145,8 +183,8 @@ def fit_forcing_weights(
     weights = np.empty((n_dims, basis.n_basis))
     for j in range(n_dims):  # d is 1-3: one N x N solve each
         design = phi * multiplier[:, j : j + 1]
-        gram = design.T @ design
+        gram = design.T @ design  # a symmetric rank-k product: BLAS syrk
         ridge = regularization * (np.trace(gram) / basis.n_basis) + 1e-300
-        gram[np.diag_indices_from(gram)] += ridge
+        gram.flat[:: basis.n_basis + 1] += ridge
         weights[j] = solve(gram, design.T @ target[:, j], assume_a="pos", check_finite=False)
     return weights
