@@ -29,18 +29,33 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dtbtrs
 
 from dmp_handover.dmp.formulations import Coefficients
 
 Array = NDArray[np.float64]
 CoefficientsAt = Callable[[Array], Coefficients]
 
-# Online integrator: steps of one chunk of precomputed maps at a fixed period.
-_MAX_CHUNK = 256
+# Online integrator: rows converted from the precomputed table at a time, and the largest
+# chunk of maps computed on the fly (past the table or at an irregular dt).
+_TABLE_CHUNK = 64
+_MAX_CHUNK = 64
+
+
+#: Columns of a step map (one row per dimension): x' = p00 x + p01 v + qg0 g + qd0 dg/dt
+#: + qx0 x0 + c0 and v' likewise with the second set.
+ROW_WIDTH = 12
 
 
 def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D: float) -> Array:
     r"""Affine RK4 maps of the steps :math:`[t_k, t_k + h_k]`.
+
+    For :math:`\dot\xi = A(t)\xi` with :math:`\xi = (x, v, u)` and :math:`u` constant,
+    RK4 gives :math:`\xi_{k+1} = P_k \xi_k` with
+    :math:`K_1 = A_0`, :math:`K_2 = A_h (I + \tfrac{h}{2} K_1)`,
+    :math:`K_3 = A_h (I + \tfrac{h}{2} K_2)`, :math:`K_4 = A_1 (I + h K_3)`,
+    :math:`P = I + \tfrac{h}{6}(K_1 + 2K_2 + 2K_3 + K_4)`. Only the two state rows of
+    :math:`A` are non-zero, so each product is two rows, computed elementwise.
 
     Parameters
     ----------
@@ -53,67 +68,48 @@ def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D:
 
     Returns
     -------
-    maps : ndarray, shape (n, d, 2, 6)
-        ``maps[k, j] = [Phi | Gamma]`` for dimension ``j``, columns acting on
-        :math:`(x, v, g, \tau\dot g, x_0, 1)`.
+    rows : ndarray, shape (n, d, 12)
+        Per step and dimension: ``p00, p01, p10, p11, qg0, qd0, qx0, c0, qg1, qd1, qx1, c1``
+        acting on :math:`(x, v, g, \dot g, x_0, 1)`, with :math:`\dot g` in units of x per
+        second (the :math:`\tau` of eq 11's time-scaled velocity is folded in).
     """
     n = len(t)
-    times = np.concatenate([t, t + 0.5 * h, t + h])
-    c = coefficients_at(times)
-    n_dims = c.beta.shape[1]
+    # step k ends where step k + 1 starts (to round-off): then 2n + 1 evaluation times
+    scale = 1e-12 * (1.0 + abs(float(t[-1])))
+    contiguous = n > 1 and bool(np.all(np.abs(t[1:] - (t[:-1] + h[:-1])) <= scale))
+    ends = t[-1:] + h[-1:] if contiguous else t + h
+    c = coefficients_at(np.concatenate([t, t + 0.5 * h, ends]))
     inv_tau = 1.0 / tau
-    A = np.zeros((3 * n, n_dims, 2, 6))
-    A[:, :, 0, 1] = inv_tau
-    A[:, :, 1, 0] = -c.beta * inv_tau
-    A[:, :, 1, 1] = -D * inv_tau
-    A[:, :, 1, 2] = c.gamma * inv_tau
-    A[:, :, 1, 3] = c.kappa * inv_tau
-    A[:, :, 1, 4] = c.a_start * inv_tau
-    A[:, :, 1, 5] = c.a_const * inv_tau
-    A0, Ah, A1 = A[:n], A[n : 2 * n], A[2 * n :]
-    hh = h[:, None, None, None]
-    k1 = A0
-    k2 = Ah + 0.5 * hh * (Ah[..., :2] @ k1)
-    k3 = Ah + 0.5 * hh * (Ah[..., :2] @ k2)
-    k4 = A1 + hh * (A1[..., :2] @ k3)
-    maps = (hh / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    maps[..., 0, 0] += 1.0
-    maps[..., 1, 1] += 1.0
-    return maps
+    # second state row of A at the three times: (-beta, -D, gamma, kappa, a1, a2) / tau
+    second = np.stack(
+        [-c.beta, np.broadcast_to(-D, c.beta.shape), c.gamma, c.kappa, c.a_start, c.a_const],
+        axis=-1,
+    ) * inv_tau
+    b0, bh = second[:n], second[n : 2 * n]
+    b1 = np.concatenate([b0[1:], second[2 * n :]]) if contiguous else second[2 * n :]
+    hh = h[:, None, None]
 
+    def times_m(beta_row: Array, r0: Array, r1: Array) -> tuple[Array, Array]:
+        # [[0, 1/tau], [-beta/tau, -D/tau]] @ [r0; r1]
+        return inv_tau * r1, beta_row[..., :1] * r0 + beta_row[..., 1:2] * r1
 
-def kernel_rows(maps: Array, x0: Array, tau: float) -> list[list[list[float]]]:
-    """Maps as nested lists ``rows[k][j]`` of 10 floats for the scalar kernel.
-
-    The start :math:`x_0` is constant over a motion and folded into the constant column, and
-    :math:`\\tau` into the goal-velocity column, so the kernel takes :math:`\\dot g` in m/s.
-    Row layout: ``p00, p01, p10, p11, qg0, qgd0, c0, qg1, qgd1, c1``.
-    """
-    x0 = np.asarray(x0, dtype=float)
-    row = np.empty((*maps.shape[:2], 10))
-    row[..., 0] = maps[..., 0, 0]
-    row[..., 1] = maps[..., 0, 1]
-    row[..., 2] = maps[..., 1, 0]
-    row[..., 3] = maps[..., 1, 1]
-    for r, offset in ((0, 4), (1, 7)):
-        row[..., offset] = maps[..., r, 2]
-        row[..., offset + 1] = maps[..., r, 3] * tau
-        row[..., offset + 2] = maps[..., r, 4] * x0 + maps[..., r, 5]
-    return row.tolist()
-
-
-def apply_row(
-    row: Sequence[Sequence[float]], xs: list[float], vs: list[float], goal: Sequence[float],
-    goal_velocity: Sequence[float],
-) -> None:
-    """Advance the state ``xs, vs`` (lists, in place) by one step of the kernel."""
-    for j, (p00, p01, p10, p11, qg0, qd0, c0, qg1, qd1, c1) in enumerate(row):
-        x = xs[j]
-        v = vs[j]
-        g = goal[j]
-        gd = goal_velocity[j]
-        xs[j] = p00 * x + p01 * v + qg0 * g + qd0 * gd + c0
-        vs[j] = p10 * x + p11 * v + qg1 * g + qd1 * gd + c1
+    first = np.zeros_like(b0)
+    first[..., 1] = inv_tau  # first state row of A: dx/dt = v / tau
+    k1 = (first, b0)
+    m0, m1 = times_m(bh, *k1)
+    k2 = (first + 0.5 * hh * m0, bh + 0.5 * hh * m1)
+    m0, m1 = times_m(bh, *k2)
+    k3 = (first + 0.5 * hh * m0, bh + 0.5 * hh * m1)
+    m0, m1 = times_m(b1, *k3)
+    k4 = (first + hh * m0, b1 + hh * m1)
+    sixth = hh / 6.0
+    r0 = sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    r1 = sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    r0[..., 0] += 1.0
+    r1[..., 1] += 1.0
+    r0[..., 3] *= tau  # goal velocity column: tau * dg/dt enters eq 11
+    r1[..., 3] *= tau
+    return np.concatenate([r0[..., :2], r1[..., :2], r0[..., 2:], r1[..., 2:]], axis=-1)
 
 
 def backward_difference(t: Array, goal: Array) -> Array:
@@ -123,16 +119,18 @@ def backward_difference(t: Array, goal: Array) -> Array:
     return velocity
 
 
-def integrate(
-    coefficients_at: CoefficientsAt, t: Array, x0: Array, goal: Array, goal_velocity: Array,
-    tau: float, D: float,
-) -> Array:
-    """Positions on ``t`` from rest at ``x0``, the goal held over each step (rollout).
+def integrate(rows: Array, x0: Array, goal: Array, goal_velocity: Array) -> Array:
+    r"""Positions from rest at ``x0`` through the step maps ``rows`` (a rollout).
+
+    The recursion :math:`z_{k+1} = \Phi_k z_k + \Gamma_k u_k` is one unit lower-triangular
+    banded system per dimension (unknowns :math:`x_0, v_0, x_1, v_1, \ldots`, bandwidth 3),
+    solved by LAPACK's banded forward substitution (``dtbtrs``): the same arithmetic as
+    stepping, in compiled code.
 
     Parameters
     ----------
-    t : ndarray, shape (n,)
-        Strictly increasing times starting at 0.
+    rows : ndarray, shape (n - 1, d, 12)
+        Step maps from :func:`rk4_maps`.
     x0 : ndarray, shape (d,)
     goal, goal_velocity : ndarray, shape (n, d)
         Goal and its velocity (m/s) at each time; step k uses sample k.
@@ -141,52 +139,63 @@ def integrate(
     -------
     positions : ndarray, shape (n, d)
     """
-    rows = kernel_rows(rk4_maps(coefficients_at, t[:-1], np.diff(t), tau, D), x0, tau)
-    xs = [float(value) for value in x0]
-    vs = [0.0] * len(xs)
-    out = [list(xs)]
-    goals = goal.tolist()
-    velocities = goal_velocity.tolist()
-    for k, row in enumerate(rows):
-        apply_row(row, xs, vs, goals[k], velocities[k])
-        out.append(list(xs))
-    return np.asarray(out)
+    steps, n_dims, _ = rows.shape
+    n = steps + 1
+    g = goal[:-1]
+    gd = goal_velocity[:-1]
+    positions = np.empty((n, n_dims))
+    for j in range(n_dims):
+        r = rows[:, j, :]
+        band = np.zeros((4, 2 * n))
+        band[0] = 1.0
+        band[1, 1 : 2 * steps : 2] = -r[:, 1]  # v_k -> x_{k+1}
+        band[2, 0 : 2 * steps : 2] = -r[:, 0]  # x_k -> x_{k+1}
+        band[2, 1 : 2 * steps : 2] = -r[:, 3]  # v_k -> v_{k+1}
+        band[3, 0 : 2 * steps : 2] = -r[:, 2]  # x_k -> v_{k+1}
+        rhs = np.empty(2 * n)
+        rhs[0] = x0[j]
+        rhs[1] = 0.0
+        rhs[2::2] = r[:, 4] * g[:, j] + r[:, 5] * gd[:, j] + r[:, 6] * x0[j] + r[:, 7]
+        rhs[3::2] = r[:, 8] * g[:, j] + r[:, 9] * gd[:, j] + r[:, 10] * x0[j] + r[:, 11]
+        solution, info = dtbtrs(band, rhs, uplo="L", diag="U")
+        if info != 0:  # unit diagonal: cannot happen; keep LAPACK's word if it does
+            raise FloatingPointError(f"banded forward substitution failed (info={info})")
+        positions[:, j] = solution[0::2]
+    return positions
 
 
 class DMPIntegrator:
     """Online integrator of a DMP for a control loop: one :meth:`step` per cycle.
 
     Created by :meth:`DMP.start`. Each :meth:`step` takes the latest goal (the moving hand) and
-    optionally its velocity, and advances by ``dt``. At a fixed ``dt`` the affine step maps
-    are precomputed in chunks (they depend on time only), so a step costs a few scalar
-    multiply-adds per dimension and allocates only its (d,) result; its cost does not grow
-    with elapsed time (the chunk is replaced, never extended). A ``dt`` that changes between
-    calls is integrated exactly the same way, with maps computed for that step.
-
-    Attributes
-    ----------
-    time : float
-        Time since the motion started (s).
+    optionally its velocity, and advances by ``dt``. The affine step maps depend on time only:
+    at a fixed ``dt`` they come from the DMP's precomputed table (:meth:`DMP.step_table`) in
+    chunks of plain floats, so a step costs a few scalar multiply-adds per dimension and
+    allocates only its (d,) result, and its cost does not grow with elapsed time. A ``dt``
+    that changes between calls, or a time past the table, is integrated the same way with
+    maps computed for those steps.
     """
 
     def __init__(
         self, coefficients_at: CoefficientsAt, weighting_at: Callable[[float], Array],
         phase_at: Callable[[float], float], tau: float, D: float, x0: Array, goal: Array,
+        table_for: Callable[[float], Array | None] | None = None,
     ) -> None:
         self._coefficients_at = coefficients_at
         self._weighting_at = weighting_at
         self._phase_at = phase_at
+        self._table_for = table_for
         self._tau = tau
         self._D = D
-        self._x0 = np.array(x0, dtype=float)
+        self._x0 = np.array(x0, dtype=float).tolist()
         self._n_dims = len(self._x0)
-        self._xs = self._x0.tolist()
+        self._xs = list(self._x0)
         self._vs = [0.0] * self._n_dims
         self._goal = np.array(goal, dtype=float).tolist()
-        self._zero_velocity = [0.0] * self._n_dims
         self._time_base = 0.0
         self._steps = 0  # steps at the current fixed dt since _time_base
         self._fixed_dt = math.nan
+        self._table: Array | None = None  # precomputed maps at _fixed_dt from _time_base = 0
         self._chunk: list[list[list[float]]] = []
         self._chunk_start = 0
 
@@ -222,25 +231,31 @@ class DMPIntegrator:
         return np.array(self._goal)
 
     # -- stepping ------------------------------------------------------------------------
-    def _row(self, dt: float) -> list[list[float]]:
+    def _next_row(self, dt: float) -> list[list[float]]:
+        """The step map for ``dt`` at the current time (a new chunk when needed)."""
         if dt != self._fixed_dt:
             self._time_base = self.time
             self._steps = 0
             self._fixed_dt = dt
             self._chunk = []
             self._chunk_start = 0
-        index = self._steps - self._chunk_start
-        if index >= len(self._chunk):
-            # grow from one step to _MAX_CHUNK while dt stays fixed: a jittery dt costs one
-            # single-step map, a fixed dt amortises the vectorised computation
+            self._table = (
+                self._table_for(dt) if self._table_for and self._time_base == 0.0 else None
+            )
+        start = self._steps
+        table = self._table
+        if table is not None and start < len(table):
+            self._chunk = table[start : start + _TABLE_CHUNK].tolist()
+        else:
+            # past the table, or an irregular dt: grow from one step to _MAX_CHUNK while dt
+            # stays fixed (a jittery dt costs one single-step map)
             size = min(_MAX_CHUNK, max(1, 2 * len(self._chunk)))
-            k = self._steps + np.arange(size)
-            t = self._time_base + k * dt
-            maps = rk4_maps(self._coefficients_at, t, np.full(size, dt), self._tau, self._D)
-            self._chunk = kernel_rows(maps, self._x0, self._tau)
-            self._chunk_start = self._steps
-            index = 0
-        return self._chunk[index]
+            t = self._time_base + (start + np.arange(size)) * dt
+            self._chunk = rk4_maps(
+                self._coefficients_at, t, np.full(size, dt), self._tau, self._D
+            ).tolist()
+        self._chunk_start = start
+        return self._chunk[0]
 
     def step(
         self, dt: float, goal: ArrayLike, goal_velocity: ArrayLike | None = None
@@ -263,24 +278,43 @@ class DMPIntegrator:
             If ``dt`` is not a positive finite number, or ``goal``/``goal_velocity`` are not
             finite with d entries.
         """
-        if not (dt > 0.0 and dt < math.inf):
+        # hot path of a 500 Hz - 1 kHz loop: plain floats, no numpy until the result
+        if not 0.0 < dt < math.inf:
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-        g = _as_floats(goal, self._n_dims, "goal")
+        g = goal.tolist() if type(goal) is np.ndarray else _as_floats(goal, self._n_dims, "goal")
+        if len(g) != self._n_dims or not math.isfinite(math.fsum(g)):
+            g = _as_floats(goal, self._n_dims, "goal")  # raises with the reason
         if goal_velocity is None:
             previous = self._goal
             gd = [(g[j] - previous[j]) / dt for j in range(self._n_dims)]
+        elif type(goal_velocity) is np.ndarray:
+            gd = goal_velocity.tolist()
+            if len(gd) != self._n_dims or not math.isfinite(math.fsum(gd)):
+                gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
         else:
             gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
-        row = self._row(dt)
-        apply_row(row, self._xs, self._vs, g, gd)
+        index = self._steps - self._chunk_start
+        if dt == self._fixed_dt and index < len(self._chunk):
+            row = self._chunk[index]
+        else:
+            row = self._next_row(dt)
+        xs = self._xs
+        vs = self._vs
+        x0 = self._x0
+        for j, (p00, p01, p10, p11, qg0, qd0, qx0, c0, qg1, qd1, qx1, c1) in enumerate(row):
+            x = xs[j]
+            v = vs[j]
+            xs[j] = p00 * x + p01 * v + qg0 * g[j] + qd0 * gd[j] + qx0 * x0[j] + c0
+            vs[j] = p10 * x + p11 * v + qg1 * g[j] + qd1 * gd[j] + qx1 * x0[j] + c1
         self._steps += 1
         self._goal = g
-        return np.array(self._xs)
+        return np.array(xs)
 
 
 def _as_floats(values: ArrayLike, n_dims: int, name: str) -> list[float]:
+    """``values`` as a list of ``n_dims`` finite floats, or ValueError naming ``name``."""
     if isinstance(values, np.ndarray):
-        items = values.reshape(-1).tolist()
+        items = np.asarray(values, dtype=float).reshape(-1).tolist()
     elif isinstance(values, int | float):
         items = [float(values)]
     else:

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dmp_handover.dmp.basis import GaussianBasis, forcing_shape
 from dmp_handover.dmp.formulations import FORMULATIONS, Coefficients, rhs_split
-from dmp_handover.dmp.integrator import DMPIntegrator, backward_difference, integrate
+from dmp_handover.dmp.integrator import DMPIntegrator, backward_difference, integrate, rk4_maps
 from dmp_handover.dmp.learning import demonstration_derivatives, fit_forcing_weights
 from dmp_handover.dmp.phase import phase
 from dmp_handover.dmp.weighting import goal_weight
@@ -21,6 +21,8 @@ from dmp_handover.dmp.weighting import goal_weight
 Array = NDArray[np.float64]
 
 FORMULATION_NAMES = tuple(FORMULATIONS)
+#: Time covered by a precomputed step table, in units of tau (see DMP.step_table).
+TABLE_HORIZON_TAU = 4.0
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,9 @@ class DMP:
     demo_y: Array | None = None
     one_dimensional: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
+    _tables: dict[tuple[float, float], Array] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
 
     # -- learning --------------------------------------------------------------------------
     @classmethod
@@ -287,7 +292,9 @@ class DMP:
         if n == 1:
             out = start[None, :].copy()
         else:
-            out = integrate(self.coefficients, t, start, goals, velocities, self.tau, self.D)
+            h = np.diff(t)
+            rows = rk4_maps(self.coefficients, t[:-1], h, self.tau, self.D)
+            out = integrate(rows, start, goals, velocities)
         return out[:, 0] if self.one_dimensional else out
 
     def start(self, x0: ArrayLike | None = None, goal: ArrayLike | None = None) -> DMPIntegrator:
@@ -302,8 +309,41 @@ class DMP:
             self.coefficients,
             lambda time: self.goal_attractor_weight(time)[0],
             lambda time: float(phase(time, self.tau, self.alpha)),
-            self.tau, self.D, start, initial_goal,
+            self.tau, self.D, start, initial_goal, table_for=self.step_table,
         )
+
+    def step_table(self, dt: float, horizon: float | None = None) -> Array:
+        """Step maps at a fixed period ``dt`` from t = 0, computed once and cached.
+
+        The online integrator uses them at that period, so a control loop pays for the
+        vectorised computation once (call this when configuring the loop), not in a cycle.
+
+        Parameters
+        ----------
+        dt : float
+            Control period (s), > 0.
+        horizon : float, optional
+            Time covered (s); default ``TABLE_HORIZON_TAU`` times tau, past which the
+            coefficients have long settled (the integrator computes further maps on the fly).
+
+        Returns
+        -------
+        rows : ndarray, shape (n, d, 12), read-only.
+        """
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+        span = TABLE_HORIZON_TAU * self.tau if horizon is None else float(horizon)
+        key = (float(dt), span)
+        table = self._tables.get(key)
+        if table is None:
+            count = max(1, math.ceil(span / dt))
+            t = np.arange(count) * dt
+            table = rk4_maps(self.coefficients, t, np.full(count, dt), self.tau, self.D)
+            table.flags.writeable = False
+            if len(self._tables) >= 4:  # a few periods at most (a node and a test)
+                self._tables.clear()
+            self._tables[key] = table
+        return table
 
     # -- input checks ----------------------------------------------------------------------
     def _check_point(self, value: ArrayLike | None, name: str, default: Array) -> Array:
