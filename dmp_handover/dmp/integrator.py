@@ -282,14 +282,14 @@ class DMPIntegrator:
         if not 0.0 < dt < math.inf:
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         g = goal.tolist() if type(goal) is np.ndarray else _as_floats(goal, self._n_dims, "goal")
-        if len(g) != self._n_dims or not math.isfinite(math.fsum(g)):
+        if len(g) != self._n_dims or not math.isfinite(sum(g)):
             g = _as_floats(goal, self._n_dims, "goal")  # raises with the reason
         if goal_velocity is None:
             previous = self._goal
             gd = [(g[j] - previous[j]) / dt for j in range(self._n_dims)]
         elif type(goal_velocity) is np.ndarray:
             gd = goal_velocity.tolist()
-            if len(gd) != self._n_dims or not math.isfinite(math.fsum(gd)):
+            if len(gd) != self._n_dims or not math.isfinite(sum(gd)):
                 gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
         else:
             gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
