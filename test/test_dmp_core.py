@@ -162,6 +162,15 @@ def test_step_and_rollout_agree_with_a_moving_goal_and_irregular_steps():
         got.append(integrator.step(t_eval[k + 1] - t_eval[k], goal[k], velocity[k]))
     assert np.allclose(np.array(got), expected, atol=1e-12, rtol=0)
     assert integrator.time == pytest.approx(t_eval[-1], abs=1e-12)
+    # mocap-like periods (a fixed 10 ms, sometimes jittered) with the default velocity
+    periods = np.where(rng.random(300) < 0.5, 0.01, rng.uniform(0.008, 0.012, 300))
+    t_eval = np.concatenate([[0.0], np.cumsum(periods)])
+    goal = y[-1] + 0.05 * np.sin(t_eval)[:, None]
+    expected = dmp.rollout(t_eval, goal=goal)
+    integrator = dmp.start()
+    steps = zip(periods, goal[:-1], strict=True)
+    got = [integrator.position] + [integrator.step(h, g) for h, g in steps]
+    assert np.allclose(np.array(got), expected, atol=1e-12, rtol=0)
     # a fixed period (the chunked fast path) and the default backward-difference velocity
     t_fixed = np.arange(2000) * 0.002
     goal_fixed = y[-1] + 0.1 * np.column_stack([t_fixed, t_fixed**2, -t_fixed])

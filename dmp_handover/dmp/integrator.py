@@ -192,6 +192,7 @@ class DMPIntegrator:
         self._xs = list(self._x0)
         self._vs = [0.0] * self._n_dims
         self._goal = np.array(goal, dtype=float).tolist()
+        self._last_dt = 0.0  # length of the previous step; 0 before the first
         self._time_base = 0.0
         self._steps = 0  # steps at the current fixed dt since _time_base
         self._fixed_dt = math.nan
@@ -270,7 +271,8 @@ class DMPIntegrator:
             The goal during this step (the latest observation of the partner's hand).
         goal_velocity : array_like, shape (d,), optional
             Goal velocity dg/dt in m/s (units of x per second) for the term of eq 11. None:
-            backward difference of this goal and the previous step's goal.
+            backward difference of this goal and the previous step's goal over the previous
+            step's length (zero at the first step), as :meth:`DMP.rollout` does.
 
         Raises
         ------
@@ -285,8 +287,14 @@ class DMPIntegrator:
         if len(g) != self._n_dims or not math.isfinite(sum(g)):
             g = _as_floats(goal, self._n_dims, "goal")  # raises with the reason
         if goal_velocity is None:
+            # backward difference over the previous step (the time between the previous
+            # goal and this one), zero at the first step: what rollout does
             previous = self._goal
-            gd = [(g[j] - previous[j]) / dt for j in range(self._n_dims)]
+            last_dt = self._last_dt
+            gd = (
+                [(g[j] - previous[j]) / last_dt for j in range(self._n_dims)]
+                if last_dt > 0.0 else [0.0] * self._n_dims
+            )
         elif type(goal_velocity) is np.ndarray:
             gd = goal_velocity.tolist()
             if len(gd) != self._n_dims or not math.isfinite(sum(gd)):
@@ -308,6 +316,7 @@ class DMPIntegrator:
             vs[j] = p10 * x + p11 * v + qg1 * g[j] + qd1 * gd[j] + qx1 * x0[j] + c1
         self._steps += 1
         self._goal = g
+        self._last_dt = dt
         return np.array(xs)
 
 

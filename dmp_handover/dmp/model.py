@@ -300,8 +300,8 @@ class DMP:
     def start(self, x0: ArrayLike | None = None, goal: ArrayLike | None = None) -> DMPIntegrator:
         """An online integrator at rest at ``x0`` (default: the demonstration's start).
 
-        ``goal`` (default: the demonstration's goal) is the initial goal, used for the
-        backward-difference goal velocity of the first step when none is given.
+        ``goal`` (default: the demonstration's goal) is the goal until the first step gives
+        one (:attr:`DMPIntegrator.goal`).
         """
         start = self._check_point(x0, "x0", self.x0)
         initial_goal = self._check_point(goal, "goal", self.goal)
