@@ -1,0 +1,40 @@
+"""Handover recordings: the bag contract (CONTRACTS.md section 2), reading, writing, synthesis.
+
+>>> from dmp_handover.recordings import load_recording, bundled_recordings
+>>> demo_path, others = bundled_recordings()                       # doctest: +SKIP
+>>> rec = load_recording(demo_path)                                 # doctest: +SKIP
+>>> hand = rec.marker("receiver", "hand")                           # doctest: +SKIP
+>>> hand.t, hand.position                                           # doctest: +SKIP
+
+The synthesis (``dmp_handover.recordings.synthesis``) is imported on demand.
+"""
+
+from dmp_handover.recordings.bag import (
+    RawMessage,
+    RecordingWriter,
+    copy_recording,
+    iter_raw_messages,
+    read_topics,
+)
+from dmp_handover.recordings.reader import (
+    MarkerTrack,
+    Recording,
+    SkeletonTrack,
+    bundled_recordings,
+    load_recording,
+    read_bag_index,
+)
+
+__all__ = [
+    "MarkerTrack",
+    "RawMessage",
+    "Recording",
+    "RecordingWriter",
+    "SkeletonTrack",
+    "bundled_recordings",
+    "copy_recording",
+    "iter_raw_messages",
+    "load_recording",
+    "read_bag_index",
+    "read_topics",
+]
