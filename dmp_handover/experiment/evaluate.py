@@ -1,0 +1,777 @@
+"""The paper's experiment (Section IV) on recordings: ``dmp-handover evaluate``.
+
+Learn the receiver's right hand from the demonstration sequence; for every other sequence and
+every formulation start the DMP where and when that sequence's receiver started moving, drive it
+with the giver's observed hand as the goal at every instant, and compare the generated path
+with the receiver's recorded response (CONTRACTS.md §4, §5).
+
+Conventions
+-----------
+- Frame: each recording's own robot frame ``lwr_base`` (CONTRACTS.md §3: the receiver's
+  shoulder at the start, z up, x toward the giver's shoulder), the frame the DMP node runs in and
+  the frame ``dmp-handover learn`` writes. Every metric but ``reversal_m`` is invariant to that
+  rigid change of frame; ``reversal_m`` is defined per axis of the robot frame.
+- Time: the DMP starts (t = 0, phase 1) at the receiver's detected onset and runs on a fixed
+  step ``dt`` until the exchange time (metadata, or the closest approach of the hands).
+- Causality: at each step the goal is the latest giver sample observed at or before the start
+  of the step (zero-order hold), and ``decoupled_kv`` gets the goal velocity from the core's
+  causal :class:`~dmp_handover.dmp.GoalVelocityEstimator` updated with each sample as it
+  arrives. Nothing from the future of the observed hand enters the generated path.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dmp_handover.errors import InputError, RecordingError
+from dmp_handover.experiment import metrics
+from dmp_handover.experiment.learn import (
+    DEFAULT_ALPHA,
+    DEFAULT_N_BASIS,
+    Demonstration,
+    exchange_time_of,
+    extract_demonstration,
+    load_for_experiment,
+    low_pass,
+    robot_frame_in_mocap,
+)
+from dmp_handover.perception import detect_onset
+
+FORMULATIONS = ("original", "bio", "decoupled", "decoupled_kv")
+
+#: Integration step of the DMP while driving it (s): 500 Hz, a control-loop rate.
+DEFAULT_DT = 0.002
+
+#: Cut-off of the causal goal-velocity estimator (Hz).
+GOAL_VELOCITY_CUTOFF_HZ = 5.0
+
+#: The DMP keeps running this long after the exchange (while both hands hold the object), so
+#: that ``time_to_goal_s`` can tell a DMP that arrives shortly after the partner from one that
+#: never arrives (s). Every other metric is computed on [onset, exchange].
+RUN_AFTER_EXCHANGE_S = 0.5
+
+
+
+@dataclass(frozen=True)
+class DmpSettings:
+    """Parameters of the DMPs of the experiment.
+
+    ``D = 2 * damping_ratio * sqrt(K)`` (1 = critical damping, the contract's default) and
+    ``kv = kv_over_d * D`` (CONTRACTS.md §1: kv = D removes the steady lag behind a goal
+    moving at constant speed once w_g = 1).
+    """
+
+    K: float = 300.0
+    damping_ratio: float = 1.0
+    kv_over_d: float = 1.0
+    mu: float = 0.7
+    sigma: float = 0.05
+    alpha: float = DEFAULT_ALPHA
+    n_basis: int = DEFAULT_N_BASIS
+
+    def __post_init__(self) -> None:
+        for name in ("K", "damping_ratio", "sigma", "alpha"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise InputError(f"{name}: must be a finite value > 0, got {value}")
+        if not (math.isfinite(self.kv_over_d) and self.kv_over_d >= 0.0):
+            raise InputError(f"kv_over_d: must be a finite value >= 0, got {self.kv_over_d}")
+
+    @property
+    def D(self) -> float:  # noqa: N802 - the paper's symbol
+        """Damping gain."""
+        return 2.0 * self.damping_ratio * math.sqrt(self.K)
+
+    @property
+    def kv(self) -> float:
+        """Gain of the goal-velocity term of eq 11."""
+        return self.kv_over_d * self.D
+
+
+#: The defaults (mu, sigma of the paper; K, damping, kv chosen by the sweep in the report).
+DEFAULT_SETTINGS = DmpSettings()
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One recording prepared for driving: both right hands in its ``lwr_base``."""
+
+    name: str
+    path: Path
+    t_receiver: NDArray  # (N,) s on the recording's clock
+    receiver: NDArray  # (N, 3) m in lwr_base
+    t_giver: NDArray  # (R,) s
+    giver: NDArray  # (R, 3) m in lwr_base
+    onset_time: float  # receiver's detected onset (s)
+    exchange_time: float  # (s)
+    exchange_from: str  # "exchange_time" or "closest approach"
+    end_time: float  # end of the run: exchange + RUN_AFTER_EXCHANGE_S, within the giver track
+    partner_peak_speed: float  # receiver's peak speed over [onset, exchange] (m/s, low-passed)
+
+
+@dataclass(frozen=True)
+class DrivenPath:
+    """A generated hand path on the recording's clock."""
+
+    t: NDArray  # (M,) s
+    position: NDArray  # (M, 3) m
+
+
+def load_trial(path: Path) -> Trial:
+    """Load a recording and prepare it for driving.
+
+    Parameters
+    ----------
+    path : Path
+        A rosbag2 recording (CONTRACTS.md §2).
+
+    Returns
+    -------
+    Trial
+
+    Raises
+    ------
+    RecordingError
+        If the bag cannot be read, lacks a hand or shoulder topic, the receiver never moves, or
+        the giver is not observed from the receiver's onset to the exchange.
+    """
+    rec = load_for_experiment(path)
+    to_robot = robot_frame_in_mocap(rec, "receiver").inverse()
+    receiver = rec.marker("receiver", "hand")
+    giver = rec.marker("giver", "hand")
+    onset = detect_onset(receiver.t, receiver.position)
+    if onset is None:
+        raise RecordingError(f"{path}: no motion of the receiver's hand found")
+    exchange, exchange_from = exchange_time_of(rec)
+    if exchange <= onset + 0.1:
+        raise RecordingError(
+            f"{path}: the receiver starts moving at {onset:.2f} s, not before the exchange at "
+            f"{exchange:.2f} s"
+        )
+    if giver.t[0] > onset or giver.t[-1] < exchange:
+        raise RecordingError(
+            f"{path}: /mocap/giver/hand covers [{giver.t[0]:.2f}, {giver.t[-1]:.2f}] s, not the "
+            f"receiver's motion [{onset:.2f}, {exchange:.2f}] s"
+        )
+    receiver_xyz = to_robot.apply(receiver.position)
+    smooth = low_pass(receiver.t, receiver_xyz)
+    approach = (receiver.t >= onset) & (receiver.t <= exchange)
+    return Trial(
+        name=rec.name,
+        path=Path(path),
+        t_receiver=receiver.t,
+        receiver=receiver_xyz,
+        t_giver=giver.t,
+        giver=to_robot.apply(giver.position),
+        onset_time=float(onset),
+        exchange_time=float(exchange),
+        exchange_from=exchange_from,
+        end_time=float(min(exchange + RUN_AFTER_EXCHANGE_S, giver.t[-1])),
+        partner_peak_speed=metrics.peak_speed(receiver.t[approach], smooth[approach]),
+    )
+
+
+def drive(
+    dmp,
+    t_observed: ArrayLike,
+    observed: ArrayLike,
+    t_start: float,
+    t_end: float,
+    x0: ArrayLike,
+    dt: float = DEFAULT_DT,
+    goal_velocity: bool = False,
+    cutoff_hz: float = GOAL_VELOCITY_CUTOFF_HZ,
+    include_times: Sequence[float] = (),
+    online: bool = False,
+) -> DrivenPath:
+    """Run a DMP with an observed hand as its moving goal, causally, as a control loop would.
+
+    The DMP starts at ``x0`` at ``t_start`` and is stepped by ``dt`` up to ``t_end``. During
+    the step :math:`[t_k, t_k + dt]` the goal is the latest observed sample with time
+    :math:`\\le t_k` (zero-order hold: linear interpolation toward the next sample would use
+    the future), and with ``goal_velocity`` the eq 11 term gets
+
+    .. math::
+
+        \\dot g(t_k) = \\mathrm{GoalVelocityEstimator.update}(t_i, g_i),\\quad
+        t_i = \\max \\{t_j \\le t_k\\}
+
+    the estimator's output after the latest sample (it is updated once per observed sample,
+    in order, and each output depends on that sample and earlier ones only). So the position
+    at any time :math:`t` depends only on observed samples strictly before :math:`t`.
+
+    Parameters
+    ----------
+    dmp : DMP
+        The DMP to run (its formulation and gains).
+    t_observed : array_like, shape (R,)
+        Times of the observed hand (s), strictly increasing, ``t_observed[0] <= t_start``.
+    observed : array_like, shape (R, d)
+        Observed hand positions (m).
+    t_start, t_end : float
+        Start and end of the run (s, the observed clock).
+    x0 : array_like, shape (d,)
+        Start position of the DMP (m).
+    dt : float
+        Integration step (s), > 0.
+    goal_velocity : bool
+        Estimate the goal velocity online and pass it to the DMP (``decoupled_kv``).
+    cutoff_hz : float
+        Cut-off of the goal-velocity estimator (Hz).
+    include_times : sequence of float
+        Times inside (t_start, t_end) at which a sample is wanted exactly (e.g. the exchange):
+        the step that would cross one is split there.
+    online : bool
+        Step the online integrator (``dmp.start()``, ``it.step()``, as the DMP node does)
+        instead of one :meth:`DMP.rollout` over the same held goal and goal-velocity samples
+        (the default: several times faster, the same result to round-off).
+
+    Returns
+    -------
+    DrivenPath
+        Times ``t_start + k dt`` (k = 0..M), ``t_end`` (after a last shorter step when
+        ``t_end - t_start`` is not a multiple of ``dt``) and ``include_times``, and the
+        positions there, starting at ``x0``.
+
+    Raises
+    ------
+    ValueError
+        If the observed hand starts after ``t_start`` or ``dt``/times are inconsistent.
+    """
+    from dmp_handover.dmp import GoalVelocityEstimator
+
+    t_obs = np.asarray(t_observed, dtype=float)
+    obs = np.asarray(observed, dtype=float)
+    if not (dt > 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt: must be a finite value > 0, got {dt}")
+    if not t_end > t_start:
+        raise ValueError(f"t_end ({t_end}) must be after t_start ({t_start})")
+    if t_obs.ndim != 1 or obs.shape[0] != t_obs.shape[0] or t_obs.size == 0:
+        raise ValueError(f"observed: expected (R, d) samples at (R,) times, got {obs.shape}")
+    if t_obs[0] > t_start:
+        raise ValueError(
+            f"t_observed: the observed hand starts at {t_obs[0]:.3f} s, after t_start "
+            f"{t_start:.3f} s: the goal at start is unknown"
+        )
+    grid = t_start + dt * np.arange(math.floor((t_end - t_start) / dt + 1e-9) + 1)
+    extra = [t for t in (t_end, *include_times) if t_start < t <= t_end]
+    times = np.unique(np.concatenate([grid, extra]))
+    times = times[np.concatenate([[True], np.diff(times) > 1e-9])]  # no sliver steps
+    n_steps = times.size - 1
+    steps = np.diff(times)
+    # regular steps exactly dt (not the rounded differences), so the integrator reuses its
+    # precomputed step maps instead of recomputing them for every slightly different dt
+    steps[np.abs(steps - dt) < 1e-9] = dt
+    # index of the latest sample observed at or before times[k]: the goal held over step k
+    latest = np.searchsorted(t_obs, times, side="right") - 1
+    goals = obs[latest]
+    if goal_velocity:
+        # the estimate after each observed sample depends on that sample and earlier ones
+        # only, so holding it from the sample's time on is causal
+        estimator = GoalVelocityEstimator(obs.shape[1], cutoff_hz=cutoff_hz)
+        last = int(latest[-1])
+        at_sample = np.array([estimator.update(t_obs[i], obs[i]) for i in range(last + 1)])
+        velocities = at_sample[latest]
+    else:
+        velocities = np.zeros_like(goals)
+    start = np.asarray(x0, dtype=float)
+    if not online:
+        path = dmp.rollout(times - t_start, goal=goals, x0=start, goal_velocity=velocities)
+        return DrivenPath(times, np.asarray(path).reshape(times.size, -1))
+    path = np.empty((n_steps + 1, obs.shape[1]))
+    it = dmp.start(x0=start, goal=goals[0])
+    path[0] = it.position
+    for k in range(n_steps):
+        path[k + 1] = it.step(float(steps[k]), goals[k], goal_velocity=velocities[k])
+    return DrivenPath(times, path)
+
+
+def formulation_dmps(base, settings: DmpSettings) -> dict:
+    """The four DMPs of the experiment relearned from the base DMP's demonstration.
+
+    ``original`` (eq 1-4), ``bio`` (eq 5) and ``decoupled`` (eq 7-10) run with kv = 0;
+    ``decoupled_kv`` is the decoupled DMP with the velocity term of eq 11.
+    """
+    common = dict(K=settings.K, D=settings.D, alpha=settings.alpha, mu=settings.mu,
+                  sigma=settings.sigma, n_basis=settings.n_basis)
+    return {
+        "original": base.with_parameters(formulation="original", kv=0.0, **common),
+        "bio": base.with_parameters(formulation="bio", kv=0.0, **common),
+        "decoupled": base.with_parameters(formulation="decoupled", kv=0.0, **common),
+        "decoupled_kv": base.with_parameters(formulation="decoupled", kv=settings.kv, **common),
+    }
+
+
+def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT) -> DrivenPath:
+    """Drive one DMP with one trial's giver hand, from the receiver's onset to the run's end.
+
+    The start position is the receiver's hand at its onset (de-noised, as the robot knows its
+    own position exactly); the goal velocity is estimated for ``decoupled_kv`` only.
+    """
+    x0 = metrics.smooth_track(trial.t_receiver, trial.receiver, [trial.onset_time])[0]
+    return drive(
+        dmp,
+        trial.t_giver,
+        trial.giver,
+        trial.onset_time,
+        trial.end_time,
+        x0,
+        dt=dt,
+        goal_velocity=formulation == "decoupled_kv",
+        include_times=(trial.exchange_time,),
+    )
+
+
+def approach_part(trial: Trial, path: DrivenPath) -> DrivenPath:
+    """The part of a generated path from the receiver's onset to the exchange."""
+    inside = path.t <= trial.exchange_time + 1e-9
+    return DrivenPath(path.t[inside], path.position[inside])
+
+
+def score(trial: Trial, path: DrivenPath) -> dict:
+    """The metrics of CONTRACTS.md §5 for one generated path (see :mod:`metrics`).
+
+    - ``rmse_m``: over the approach, onset to exchange (the recorded partner's response; after
+      the exchange both humans hold the object).
+    - ``final_error_m``: at the exchange.
+    - ``reversal_m``, ``peak_speed_mps``, ``time_to_goal_s``: over the whole run, which goes on
+      :data:`RUN_AFTER_EXCHANGE_S` after the exchange: the robot's motion does not stop when
+      the humans' hands meet, and a reversal (the overshoot of Fig 6) or a late catch-up
+      often happens just after it; cutting the path at the exchange would hide them.
+    - extra: ``reversal_per_axis_m`` (x, y, z of ``lwr_base``), the partner's peak speed and
+      time to the exchange.
+    """
+    approach = approach_part(trial, path)
+    per_axis = [metrics.reversal(path.position[:, k]) for k in range(path.position.shape[1])]
+    return {
+        "rmse_m": metrics.rmse(approach.t, approach.position, trial.t_receiver, trial.receiver),
+        "final_error_m": metrics.final_error(path.t, path.position, trial.t_giver, trial.giver,
+                                             trial.exchange_time),
+        "reversal_m": float(sum(per_axis)),
+        "time_to_goal_s": metrics.time_to_goal(path.t, path.position, trial.t_giver,
+                                               trial.giver, t_start=trial.onset_time),
+        "peak_speed_mps": metrics.peak_speed(path.t, path.position),
+        "reversal_per_axis_m": per_axis,
+        "partner_peak_speed_mps": trial.partner_peak_speed,
+        "partner_time_to_exchange_s": trial.exchange_time - trial.onset_time,
+    }
+
+
+def evaluate_trials(
+    base,
+    trials: Sequence[Trial],
+    settings: DmpSettings,
+    formulations: Sequence[str] = FORMULATIONS,
+    dt: float = DEFAULT_DT,
+    progress: bool = False,
+    keep_paths: bool = False,
+) -> tuple[list[dict], dict]:
+    """Metrics of every (trial, formulation); optionally the generated paths.
+
+    Returns
+    -------
+    rows : list of dict
+        ``metrics.json`` result rows (plus ``onset_time_s``, ``exchange_time_s``).
+    paths : dict
+        ``(trial name, formulation) -> DrivenPath`` if ``keep_paths``, else empty.
+    """
+    from tqdm import tqdm
+
+    dmps = formulation_dmps(base, settings)
+    rows, paths = [], {}
+    for trial in tqdm(trials, desc="evaluate", unit="seq", disable=not progress, file=sys.stderr):
+        for name in formulations:
+            path = run_trial(dmps[name], trial, name, dt)
+            rows.append({"bag": str(trial.path), "formulation": name, **score(trial, path),
+                         "onset_time_s": trial.onset_time, "exchange_time_s": trial.exchange_time})
+            if keep_paths:
+                paths[(trial.name, name)] = path
+    return rows, paths
+
+
+def _aggregate(rows: Sequence[dict], formulation: str) -> dict:
+    sel = [r for r in rows if r["formulation"] == formulation]
+    return {
+        "rmse_mean": float(np.mean([r["rmse_m"] for r in sel])),
+        "final_worst": float(np.max([r["final_error_m"] for r in sel])),
+        "reversal_mean": float(np.mean([r["reversal_m"] for r in sel])),
+        "reached": sum(r["time_to_goal_s"] is not None for r in sel),
+        "speed_ratio_worst": float(
+            np.max([r["peak_speed_mps"] / r["partner_peak_speed_mps"] for r in sel])
+        ),
+        "n": len(sel),
+    }
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """One sweep: the parameter varied, the settings of each row and their aggregates."""
+
+    parameter: str
+    values: list[float]
+    settings: list[DmpSettings]
+    aggregates: list[dict]  # formulation -> _aggregate
+    best_index: int | None  # None for an informational sweep
+    rule: str
+
+
+#: Sweep grids (one parameter at a time, the others at their defaults).
+K_VALUES = (50.0, 100.0, 150.0, 300.0, 500.0, 1000.0, 2000.0)
+DAMPING_RATIOS = (0.5, 0.7, 1.0, 1.5, 2.0)
+KV_OVER_D = (0.0, 0.5, 1.0, 1.5, 2.0)
+#: Informational: the paper's mu = 0.7 is kept whatever this sweep shows.
+MU_VALUES = (0.5, 0.6, 0.7, 0.8)
+
+#: Objective of each sweep, after the paper's role for the parameter.
+SWEEP_RULES = {
+    "rmse": (
+        "among the rows where decoupled_kv is within 2 cm of the observed hand at the exchange "
+        "on every sequence (claim b: the robot is at the hand when the humans exchange), the "
+        "lowest mean RMSE of decoupled_kv to the recorded partner (the paper's criterion, "
+        "Section IV; K and D set how the goal attractor follows the moving goal); if no row "
+        "meets claim b, the lowest worst final error"
+    ),
+    "reversal": (
+        "among the rows where decoupled_kv is within 2 cm of the observed hand at the exchange "
+        "on every sequence (claim b), the lowest mean reversal of decoupled_kv (the purpose of "
+        "the velocity term, eq 11: remove the reversal of Fig 6); if no row meets claim b, the "
+        "lowest worst final error"
+    ),
+}
+
+
+def best_row(aggregates: Sequence[dict], objective: str = "rmse",
+             formulation: str = "decoupled_kv") -> int:
+    """Index of the best sweep row by :data:`SWEEP_RULES` ``[objective]`` on ``formulation``.
+
+    Rows meeting claim (b) (worst final error under 2 cm) first, the lowest mean RMSE
+    (``"rmse"``) or mean reversal (``"reversal"``) among them; if none meets it, the row with
+    the lowest worst final error.
+    """
+    key = {"rmse": "rmse_mean", "reversal": "reversal_mean"}[objective]
+    rows = [a[formulation] for a in aggregates]
+    reaching = [i for i, a in enumerate(rows) if a["final_worst"] < 0.02]
+    if not reaching:
+        return min(range(len(rows)), key=lambda i: rows[i]["final_worst"])
+    return min(reaching, key=lambda i: rows[i][key])
+
+
+def sweep(
+    base, trials: Sequence[Trial], settings: DmpSettings, dt: float = DEFAULT_DT,
+    progress: bool = False,
+) -> list[SweepResult]:
+    """Sweeps of K, damping ratio, kv/D (and, informational, mu) around ``settings``.
+
+    One parameter at a time, the others at ``settings``. K and the damping ratio are scored on
+    ``decoupled`` and ``decoupled_kv`` and chosen by RMSE, kv/D on ``decoupled_kv`` by
+    reversal (:data:`SWEEP_RULES`). The defaults are a fixed point of this procedure on the
+    bundled recordings: each is the best row of its own sweep.
+    """
+    from tqdm import tqdm
+
+    plan = [
+        ("K", K_VALUES, "K", ("decoupled", "decoupled_kv"), "rmse"),
+        ("damping ratio", DAMPING_RATIOS, "damping_ratio", ("decoupled", "decoupled_kv"), "rmse"),
+        ("kv / D", KV_OVER_D, "kv_over_d", ("decoupled_kv",), "reversal"),
+        ("mu", MU_VALUES, "mu", ("decoupled_kv",), None),
+    ]
+    total = sum(len(values) for _, values, _, _, _ in plan)
+    bar = tqdm(total=total, desc="sweep", unit="cfg", disable=not progress, file=sys.stderr)
+    out = []
+    for label, values, field_name, formulations, objective in plan:
+        configs, aggs = [], []
+        for value in values:
+            cfg = replace(settings, **{field_name: value})
+            rows, _ = evaluate_trials(base, trials, cfg, formulations, dt)
+            configs.append(cfg)
+            aggs.append({f: _aggregate(rows, f) for f in formulations})
+            bar.update()
+        best = best_row(aggs, objective) if objective else None
+        out.append(SweepResult(label, list(values), configs, aggs, best,
+                               SWEEP_RULES[objective] if objective else ""))
+    bar.close()
+    return out
+
+
+def resolve_bags(bags: Sequence[Path] | None, demo: Path | None) -> tuple[Path, list[Path]]:
+    """The demonstration and the sequences to drive with (defaults: the bundled recordings).
+
+    Raises
+    ------
+    InputError
+        If no sequence is left to drive with.
+    """
+    if bags is None or demo is None:
+        from dmp_handover.recordings import bundled_recordings
+
+        bundled_demo, bundled_others = bundled_recordings()
+        demo = Path(bundled_demo) if demo is None else Path(demo)
+        if bags is None:
+            bags = [Path(p) for p in bundled_others]
+    bags = [Path(b) for b in bags if Path(b).resolve() != Path(demo).resolve()]
+    if not bags:
+        raise InputError("bags: no recording to drive the DMP with besides the demonstration")
+    return Path(demo), bags
+
+
+@dataclass
+class Evaluation:
+    """Everything ``run_evaluation`` computed."""
+
+    demo: Demonstration
+    trials: list[Trial]
+    settings: DmpSettings
+    rows: list[dict]
+    paths: dict
+    sweeps: list[SweepResult]
+    figures: list[Path]
+    metrics_file: Path
+    report_file: Path
+
+
+def run_evaluation(
+    bags: list[Path] | None,
+    demo: Path | None,
+    out_dir: Path,
+    *,
+    settings: DmpSettings = DEFAULT_SETTINGS,
+    dt: float = DEFAULT_DT,
+    with_sweep: bool = True,
+    with_figures: bool = True,
+    progress: bool = True,
+) -> Evaluation:
+    """``dmp-handover evaluate``: the paper's experiment; writes metrics.json, report.md, PNGs.
+
+    Parameters
+    ----------
+    bags : list of Path or None
+        Sequences to drive with (default: the bundled ones, without the demonstration).
+    demo : Path or None
+        Sequence to learn from (default: the bundled demonstration).
+    out_dir : Path
+        Output directory.
+    settings : DmpSettings
+        DMP parameters (default: :data:`DEFAULT_SETTINGS`, mu = 0.7, sigma = 0.05).
+    dt : float
+        Integration step (s).
+    with_sweep, with_figures : bool
+        Run the parameter sweeps / draw the figures.
+    progress : bool
+        Progress bars on stderr.
+
+    Returns
+    -------
+    Evaluation
+
+    Raises
+    ------
+    RecordingError, InputError
+        For a recording that cannot be used (names the bag).
+    """
+    from dmp_handover.experiment import report
+    from dmp_handover.experiment.learn import learn_demonstration
+
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    demo_path, bag_paths = resolve_bags(bags, demo)
+    demonstration = extract_demonstration(load_for_experiment(demo_path), "receiver")
+    trials = [load_trial(p) for p in bag_paths]  # fail fast on an unusable bag
+    base = learn_demonstration(demonstration, settings)
+    rows, paths = evaluate_trials(base, trials, settings, dt=dt, progress=progress,
+                                  keep_paths=True)
+    sweeps = sweep(base, trials, settings, dt, progress) if with_sweep else []
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics_file = out_dir / "metrics.json"
+    metrics_file.write_text(json.dumps({"demo": str(demo_path), "results": rows}, indent=2))
+
+    figures: list[tuple[str, Path]] = []
+    if with_figures:
+        from dmp_handover.experiment.figures import evaluation_figures
+
+        figures = evaluation_figures(out_dir, demonstration, trials, rows, paths)
+    parameters = {
+        "K": settings.K,
+        "D": f"{settings.D:.3f} (damping ratio {settings.damping_ratio})",
+        "kv (decoupled_kv)": f"{settings.kv:.3f} (= {settings.kv_over_d} D)",
+        "mu, sigma": f"{settings.mu}, {settings.sigma}",
+        "alpha": settings.alpha,
+        "basis functions": settings.n_basis,
+        "tau (demonstration duration)": f"{demonstration.t[-1]:.3f} s",
+        "integration step": f"{dt * 1e3:.1f} ms",
+        "goal-velocity estimator cut-off": f"{GOAL_VELOCITY_CUTOFF_HZ} Hz",
+    }
+    elapsed = time.perf_counter() - started
+    report_file = report.write_report(
+        out_dir / "report.md",
+        demo=str(demo_path),
+        sequences=[str(t.path) for t in trials],
+        parameters=parameters,
+        results=rows,
+        sweeps=[_sweep_table(s, settings) for s in sweeps],
+        figures=figures,
+        method_notes=method_notes(demonstration, trials),
+        discussion=discussion(rows, sweeps),
+        elapsed_s=elapsed,
+    )
+    return Evaluation(demonstration, trials, settings, rows, paths, sweeps,
+                      [p for _, p in figures], metrics_file, report_file)
+
+
+def method_notes(demo: Demonstration, trials: Sequence[Trial]) -> list[str]:
+    """The bullet points of the report's Method section."""
+    from_meta = sum(t.exchange_from == "exchange_time" for t in trials)
+    return [
+        "The robot takes the receiver's role: the DMP learns the three Cartesian dimensions of "
+        f"the receiver's right hand of `{Path(demo.source).name}` from its detected onset "
+        f"({demo.onset_time:.2f} s) to the exchange ({demo.end_time:.2f} s, from "
+        f"{demo.end_from}), low-passed at 8 Hz (zero phase) before learning; tau = "
+        f"{demo.t[-1]:.3f} s.",
+        "Frame: each recording's `lwr_base` (origin at the receiver's shoulder at the start, "
+        "z up, x horizontal toward the giver's shoulder), the frame of `dmp-handover learn` and "
+        "of the DMP node; metrics in metres in that frame.",
+        "Each other sequence: the DMP starts at the receiver's hand position at the receiver's "
+        "onset, detected from the data (`dmp_handover.perception.detect_onset`: speed >= 0.05 "
+        "m/s for 0.1 s), with the demonstration's tau, and is stepped at a fixed 2 ms until "
+        f"{RUN_AFTER_EXCHANGE_S:g} s after the exchange ({from_meta}/{len(trials)} exchange "
+        "times from `/experiment/info`, the others at the closest approach of the hands).",
+        "The goal at every step is the giver's raw observed hand, the latest sample at or before "
+        "the step (zero-order hold, causal). `decoupled_kv` gets the goal velocity from the "
+        "causal `GoalVelocityEstimator` (5 Hz), the other formulations run with kv = 0.",
+        "RMSE: 3-D distance to the receiver's recorded hand over the approach [onset, "
+        "exchange]. Final error: at the exchange. Reversal, peak speed and time to goal: over "
+        "the whole run (the robot does not stop when the humans' hands meet; the overshoot of "
+        "Fig 6 happens around and after that moment). Final error and time to goal compare "
+        "with the giver's hand de-noised by a centred ±50 ms linear fit (offline), so marker "
+        "noise does not count as error. Reversal: per axis of `lwr_base`, (total variation − "
+        "|net displacement|) / 2, summed.",
+        "The DMP's goal is the giver's hand itself (CONTRACTS §5), while the recorded receiver "
+        "stops a grasp gap short of it (the object is between the hands): the RMSE to the "
+        "partner includes that gap near the end of the approach for every formulation.",
+    ]
+
+
+def discussion(rows: Sequence[dict], sweeps: Sequence[SweepResult]) -> list[str]:
+    """Data-driven remarks for the report: where the claims come from on this data."""
+    notes = []
+    by = {(r["bag"], r["formulation"]): r for r in rows}
+    bags = sorted({r["bag"] for r in rows})
+    if all((b, f) in by and "reversal_per_axis_m" in by[(b, f)] for b in bags
+           for f in ("decoupled", "decoupled_kv")):
+        axes = {f: np.mean([by[(b, f)]["reversal_per_axis_m"] for b in bags], axis=0)
+                for f in ("decoupled", "decoupled_kv")}
+        names = "xyz"
+        cut = int(np.argmax(axes["decoupled"] - axes["decoupled_kv"]))
+        left = int(np.argmax(axes["decoupled_kv"]))
+        worst = max(bags, key=lambda b: by[(b, "decoupled_kv")]["reversal_m"])
+        notes.append(
+            f"Reversal: the velocity term removes most along {names[cut]} "
+            f"({axes['decoupled'][cut] * 1e3:.1f} → {axes['decoupled_kv'][cut] * 1e3:.1f} mm "
+            "mean): without it the goal attractor brings the DMP to the partner's hand while "
+            "that hand still moves, and the DMP overshoots it and comes back (Fig 6). What is "
+            f"left with kv is mostly along {names[left]} "
+            f"({axes['decoupled_kv'][left] * 1e3:.1f} mm mean, worst sequence "
+            f"`{Path(worst).name}` {by[(worst, 'decoupled_kv')]['reversal_m'] * 1e3:.1f} mm): "
+            "the shape attractor replays the demonstration's displacement for the first "
+            "~70 % of tau whatever the goal, so where the exchange site lies on the other side "
+            "of the demonstration's path the DMP goes the demonstrated way first and turns back "
+            "when w_g rises; the goal velocity does not address that."
+        )
+    kv = [by[(b, "decoupled_kv")] for b in bags if (b, "decoupled_kv") in by]
+    if kv and all("partner_time_to_exchange_s" in r for r in kv):
+        finals = np.array([r["final_error_m"] for r in kv])
+        ratio = [r["time_to_goal_s"] / r["partner_time_to_exchange_s"] for r in kv
+                 if r["time_to_goal_s"] is not None]
+        text = (
+            f"Final error: decoupled_kv is within 2 cm of the hand at the exchange on "
+            f"{int(np.sum(finals < 0.02))}/{len(kv)} sequences (worst {finals.max() * 1e3:.1f} "
+            "mm)"
+        )
+        if ratio:
+            text += (f" and settles there at {np.mean(ratio):.2f} x the partner's "
+                     f"onset-to-exchange time on average (latest {np.max(ratio):.2f} x)")
+        text += (
+            ". With mu = 0.7 the goal attractor has only the last ~30 % of tau to close the "
+            "distance to the hand (the paper notes of its Fig 5 that with mu = 0.7 the DMP "
+            "reaches a changed goal only shortly after tau); the goal attractor's stiffness "
+            "decides whether that is enough"
+        )
+        k_sweep = next((r for r in sweeps if r.parameter == "K"), None)
+        if k_sweep is not None:
+            cells = [
+                f"K = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm at "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak speed"
+                for v, a in zip(k_sweep.values, k_sweep.aggregates, strict=True)
+                if v in (150.0, DEFAULT_SETTINGS.K)
+            ]
+            if cells:
+                text += " (" + "; ".join(cells) + "): arriving in time costs speed"
+        notes.append(text + ".")
+    for result in sweeps:
+        if result.parameter == "mu":
+            cells = "; ".join(
+                f"mu = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm, RMSE "
+                f"{a['decoupled_kv']['rmse_mean'] * 1e3:.0f} mm, peak speed "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's"
+                for v, a in zip(result.values, result.aggregates, strict=True)
+            )
+            notes.append(f"Switching time (mu sweep, informational): {cells}.")
+    notes.append(
+        "The defaults were chosen by the sweeps on these same recordings (no held-out set), so "
+        "the results above are in-sample for K and D; mu and sigma are the paper's, kv = D is "
+        "also the value that follows a constant-speed goal without lag (CONTRACTS §1)."
+    )
+    return notes
+
+
+def _sweep_table(result: SweepResult, defaults: DmpSettings):
+    from dmp_handover.experiment.report import SweepTable
+
+    formulations = list(result.aggregates[0])
+    header = [f"swept: {result.parameter}", "K", "D", "kv"]
+    for f in formulations:
+        header += [f"{f} RMSE mean (mm)", f"{f} final worst (mm)", f"{f} reversal mean (mm)",
+                   f"{f} reached", f"{f} peak speed / partner's, worst"]
+    rows = []
+    default_index = None
+    for i, (value, cfg, agg) in enumerate(zip(result.values, result.settings, result.aggregates,
+                                              strict=True)):
+        if cfg == defaults:
+            default_index = i
+        mark = (" (default)" if cfg == defaults else "") + (" ← best" if i == result.best_index
+                                                              else "")
+        row = [f"{value:g}{mark}", f"{cfg.K:g}", f"{cfg.D:.1f}", f"{cfg.kv:.1f}"]
+        for f in formulations:
+            a = agg[f]
+            row += [f"{a['rmse_mean'] * 1e3:.1f}", f"{a['final_worst'] * 1e3:.1f}",
+                    f"{a['reversal_mean'] * 1e3:.1f}", f"{a['reached']}/{a['n']}",
+                    f"{a['speed_ratio_worst']:.2f}"]
+        rows.append(row)
+    if result.best_index is None:
+        conclusion = (f"Informational: the paper's {result.parameter} = {defaults.mu:g} is "
+                      "kept whatever this sweep shows.")
+    elif default_index == result.best_index:
+        conclusion = (f"Rule: {result.rule}. The default {result.parameter} = "
+                      f"{result.values[result.best_index]:g} is the best row of this sweep.")
+    else:
+        conclusion = (f"Rule: {result.rule}. Best row: {result.parameter} = "
+                      f"{result.values[result.best_index]:g}; the default differs.")
+    meeting = [f"{v:g} ({a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak "
+               "speed)" for v, a in zip(result.values, result.aggregates, strict=True)
+               if a["decoupled_kv"]["final_worst"] < 0.02]
+    conclusion += (
+        f" Rows where decoupled_kv ends within 2 cm of the observed hand on every sequence "
+        f"(claim b): {', '.join(meeting)}." if meeting else
+        " No row of this sweep has decoupled_kv within 2 cm of the observed hand at the "
+        "exchange on every sequence (claim b)."
+    )
+    return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)

@@ -1,0 +1,303 @@
+"""Learning a DMP from one recorded human hand (``dmp-handover learn``, CONTRACTS.md §4).
+
+The robot takes the role of one subject of a human-human recording (by default the receiver);
+the DMP learns the three Cartesian dimensions of that subject's right hand, from the moment it
+starts moving (detected from the data) to the exchange, in the robot's frame ``lwr_base``
+(CONTRACTS.md §3: origin at that subject's shoulder at the start of the recording, z up, x
+horizontal toward the partner's shoulder). The DMP node runs in ``lwr_base`` with the goal being
+the partner's hand in ``lwr_base`` and replaces x0 by the robot's own position at start, so the
+file it loads must hold the shape with the robot's axes; the frame name is stored in the YAML.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import butter, filtfilt
+
+from dmp_handover.errors import InputError, RecordingError
+from dmp_handover.experiment.metrics import closest_approach_time, smooth_track
+from dmp_handover.perception import detect_onset
+from dmp_handover.transforms import Transform, lwr_base_in_mocap
+
+SUBJECTS = ("receiver", "giver")
+ROBOT_FRAME = "lwr_base"
+
+#: Shoulders are averaged over the first this many seconds to place ``lwr_base`` (s).
+SHOULDER_AVERAGE_S = 0.2
+
+#: Cut-off of the zero-phase low-pass applied to the demonstration before learning (Hz).
+DEMO_CUTOFF_HZ = 8.0
+
+#: Default DMP settings of the learned file (the paper's mu, sigma; K chosen by the sweep of
+#: ``dmp-handover evaluate``, see ``evaluate.DEFAULT_SETTINGS``).
+DEFAULT_N_BASIS = 50
+DEFAULT_ALPHA = 4.0
+
+
+#: Markers the experiment needs: both right hands (the DMP and its goal) and both shoulders
+#: (to place ``lwr_base``).
+REQUIRED_MARKERS = (
+    ("giver", "hand"), ("receiver", "hand"), ("giver", "shoulder"), ("receiver", "shoulder"),
+)
+
+
+def load_for_experiment(bag: Path):
+    """Load a recording with the markers :data:`REQUIRED_MARKERS` (no skeleton decoding).
+
+    Raises
+    ------
+    RecordingError
+        The bag is missing, corrupt, or lacks one of the markers (names bag and topic).
+    """
+    from dmp_handover.recordings import load_recording
+
+    return load_recording(Path(bag), required=REQUIRED_MARKERS, skeleton=False)
+
+
+def partner_of(subject: str) -> str:
+    """The other subject of a handover ("receiver" <-> "giver")."""
+    if subject not in SUBJECTS:
+        raise InputError(f"subject: expected one of {SUBJECTS}, got '{subject}'")
+    return "giver" if subject == "receiver" else "receiver"
+
+
+def robot_frame_in_mocap(rec, subject: str = "receiver") -> Transform:
+    """Pose of ``lwr_base`` in ``mocap`` when the robot stands in for ``subject``.
+
+    The shoulders are averaged over the first :data:`SHOULDER_AVERAGE_S` seconds of their
+    tracks (both people stand still before the handover), then CONTRACTS.md §3 is applied by
+    :func:`dmp_handover.transforms.lwr_base_in_mocap` with the robot's shoulder as origin.
+
+    Parameters
+    ----------
+    rec : Recording
+        A loaded recording (``dmp_handover.recordings.load_recording``).
+    subject : str
+        The subject the robot replaces.
+
+    Returns
+    -------
+    Transform
+        ``T_mocap_lwrbase``.
+    """
+    partner = partner_of(subject)
+    means = []
+    for who in (subject, partner):
+        track = rec.marker(who, "shoulder")
+        early = track.t <= track.t[0] + SHOULDER_AVERAGE_S
+        means.append(np.mean(track.position[early], axis=0))
+    return lwr_base_in_mocap(means[0], means[1])
+
+
+def low_pass(t: NDArray, positions: NDArray, cutoff_hz: float = DEMO_CUTOFF_HZ) -> NDArray:
+    """Zero-phase Butterworth low-pass of a measured track (offline only: it is not causal).
+
+    The track is resampled on a uniform grid at its median sample interval, filtered forward
+    and backward by a 2nd-order Butterworth filter (4th order, zero phase overall), and
+    interpolated back on ``t``. Learning needs the demonstration's acceleration (eq 6, eq 10),
+    which amplifies marker noise by :math:`\\omega^2`; human reaching has its content below
+    a few Hz, so 8 Hz removes the noise and keeps the shape.
+
+    Parameters
+    ----------
+    t : ndarray, shape (N,)
+        Sample times (s), strictly increasing.
+    positions : ndarray, shape (N, d)
+        Positions.
+    cutoff_hz : float
+        Cut-off frequency (Hz), below the Nyquist frequency of the median rate.
+
+    Returns
+    -------
+    ndarray, shape (N, d)
+        Filtered positions at ``t``.
+    """
+    dt = float(np.median(np.diff(t)))
+    grid = np.arange(t[0], t[-1] + 0.5 * dt, dt)
+    uniform = np.column_stack([np.interp(grid, t, positions[:, k]) for k in range(3)])
+    nyquist = 0.5 / dt
+    if not 0.0 < cutoff_hz < nyquist:
+        raise ValueError(f"cutoff_hz: must be in (0, {nyquist:.1f}) Hz, got {cutoff_hz}")
+    b, a = butter(2, cutoff_hz / nyquist)
+    if grid.size <= 3 * max(len(a), len(b)):
+        raise RecordingError("track too short to low-pass before learning")
+    filtered = filtfilt(b, a, uniform, axis=0)
+    return np.column_stack([np.interp(t, grid, filtered[:, k]) for k in range(3)])
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """The learned segment of one hand: times since its onset and positions in ``lwr_base``."""
+
+    source: str
+    subject: str
+    t: NDArray  # (N,) seconds since onset
+    positions: NDArray  # (N, 3) metres in lwr_base, low-passed
+    onset_time: float  # on the recording's clock
+    end_time: float  # on the recording's clock
+    end_from: str  # "exchange_time" or "closest approach"
+    frame_in_mocap: Transform
+
+
+def exchange_time_of(rec) -> tuple[float, str]:
+    """The recording's exchange time and where it came from.
+
+    The ``/experiment/info`` exchange time if present; otherwise the time of closest approach
+    of the two right hands (:func:`dmp_handover.experiment.metrics.closest_approach_time`): the
+    object changes hands where the hands meet.
+    """
+    if rec.exchange_time is not None:
+        return float(rec.exchange_time), "exchange_time"
+    a = rec.marker("receiver", "hand")
+    b = rec.marker("giver", "hand")
+    return closest_approach_time(a.t, a.position, b.t, b.position), "closest approach"
+
+
+def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
+    """The right-hand motion of ``subject`` from its detected onset to the exchange.
+
+    Parameters
+    ----------
+    rec : Recording
+        A loaded recording.
+    subject : str
+        Whose hand ("receiver" or "giver").
+
+    Returns
+    -------
+    Demonstration
+
+    Raises
+    ------
+    RecordingError
+        If the hand never starts moving, or starts moving after the exchange.
+    """
+    frame = robot_frame_in_mocap(rec, subject)
+    to_robot = frame.inverse()
+    track = rec.marker(subject, "hand")
+    onset = detect_onset(track.t, track.position)
+    if onset is None:
+        raise RecordingError(f"{rec.path}: no motion of the {subject}'s hand found")
+    end, end_from = exchange_time_of(rec)
+    if end <= onset + 0.1:
+        raise RecordingError(
+            f"{rec.path}: the {subject}'s hand starts moving at {onset:.2f} s, not before the "
+            f"exchange at {end:.2f} s"
+        )
+    smooth = low_pass(track.t, to_robot.apply(track.position))
+    # the samples strictly between the two ends, none closer than a quarter of a sample period
+    # to either (the onset is often a sample time itself: a duplicate would break the
+    # derivatives of the learning)
+    margin = 0.25 * float(np.median(np.diff(track.t)))
+    inside = (track.t > onset + margin) & (track.t < end - margin)
+    t = np.concatenate([[onset], track.t[inside], [end]])
+    y = np.vstack(
+        [
+            smooth_track(track.t, smooth, [onset]),
+            smooth[inside],
+            smooth_track(track.t, smooth, [end]),
+        ]
+    )
+    return Demonstration(
+        source=str(rec.path),
+        subject=subject,
+        t=t - onset,
+        positions=y,
+        onset_time=float(onset),
+        end_time=float(end),
+        end_from=end_from,
+        frame_in_mocap=frame,
+    )
+
+
+def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | None = None):
+    """Learn the DMP of a demonstration with evaluation settings (default: the defaults).
+
+    Parameters
+    ----------
+    demo : Demonstration
+        From :func:`extract_demonstration`.
+    settings : DmpSettings, optional
+        ``dmp_handover.experiment.evaluate.DmpSettings``; the formulation is ``decoupled``.
+    metadata : dict, optional
+        Stored with the DMP (its YAML ``metadata`` section).
+
+    Returns
+    -------
+    DMP
+    """
+    from dmp_handover.dmp import DMP
+    from dmp_handover.experiment.evaluate import DEFAULT_SETTINGS
+
+    s = DEFAULT_SETTINGS if settings is None else settings
+    return DMP.learn(
+        demo.t,
+        demo.positions,
+        formulation="decoupled",
+        n_basis=s.n_basis,
+        K=s.K,
+        D=s.D,
+        alpha=s.alpha,
+        mu=s.mu,
+        sigma=s.sigma,
+        kv=s.kv,
+        metadata=metadata,
+    )
+
+
+def learn_from_bag(
+    bag: Path, subject: str = "receiver", out_file: Path = Path("out/dmp.yaml")
+) -> Path:
+    """Learn a DMP from a recording and write its YAML (``dmp-handover learn``).
+
+    The file holds the decoupled DMP with the evaluation defaults (mu = 0.7, sigma = 0.05 as the
+    paper; K, D, kv from the sweep of ``dmp-handover evaluate``), learned in ``lwr_base``, and a
+    ``metadata`` section naming the frame, the recording, the subject and the learned segment.
+
+    Parameters
+    ----------
+    bag : Path
+        A rosbag2 recording (CONTRACTS.md §2).
+    subject : str
+        Whose right hand to learn ("receiver" default, or "giver").
+    out_file : Path
+        The YAML file to write (parents created).
+
+    Returns
+    -------
+    Path
+        ``out_file``.
+
+    Raises
+    ------
+    InputError, RecordingError
+        If the subject is unknown or the recording cannot be used.
+    """
+    partner_of(subject)
+    rec = load_for_experiment(bag)
+    demo = extract_demonstration(rec, subject)
+    metadata = {
+        "frame": ROBOT_FRAME,
+        "units": "m, s",
+        "source": Path(demo.source).name,
+        "subject": subject,
+        "segment": f"{subject}'s right hand from its detected onset to "
+        + ("the exchange time" if demo.end_from == "exchange_time"
+           else "the closest approach of the hands"),
+        "onset_time_s": round(demo.onset_time, 4),
+        "end_time_s": round(demo.end_time, 4),
+        "lwr_base_in_mocap": {
+            "position": [round(float(v), 6) for v in demo.frame_in_mocap.translation],
+            "orientation_xyzw": [round(float(v), 9) for v in demo.frame_in_mocap.quaternion],
+        },
+        "generated_by": "dmp-handover learn",
+    }
+    dmp = learn_demonstration(demo, metadata=metadata)
+    out_file = Path(out_file)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    dmp.save(out_file)
+    return out_file
