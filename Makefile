@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench figures evaluate bags colcon clean
+.PHONY: demo test lint bench figures evaluate bags dmp-default colcon clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (need Python 3.11; set PYTHON=...)"; exit 2; }
@@ -37,8 +37,13 @@ figures: $(STAMP)
 evaluate: $(STAMP)
 	$(BIN)/dmp-handover evaluate
 
+# regenerate the bundled recordings, then the default DMP learned from the demonstration
 bags: $(STAMP)
 	$(BIN)/dmp-handover make-bags --seed 0 --out bags
+	$(MAKE) dmp-default
+
+dmp-default: $(STAMP)
+	$(BIN)/dmp-handover learn bags/handover_00 --out config/dmp_default.yaml
 
 bench: $(STAMP)
 	$(BIN)/dmp-handover bench

@@ -281,6 +281,7 @@ def test_goal_velocity_estimator_is_exact_on_a_ramp_and_causal():
     [
         ({"t": [0.0, 0.5, 0.5, 1.0]}, "t must be strictly increasing"),
         ({"t": [0.0, np.nan, 0.6, 1.0]}, "t must be finite"),
+        ({"t": [0.0, 0.3, 0.3 + 1e-16, 1.0]}, "duplicate"),
         ({"y": [0.0, 1.0, 2.0]}, "y must have shape"),
         ({"y": [0.0, np.inf, 1.0, 2.0]}, "y must be finite"),
         ({"formulation": "hoffmann"}, "formulation"),

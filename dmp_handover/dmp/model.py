@@ -406,6 +406,11 @@ class DMP:
 
 
 # -- argument checks (once, at the boundary) ---------------------------------------------------
+# Samples closer than this fraction of the median interval are duplicates (a re-sent stamp):
+# differentiating through them would turn sub-millimetre noise into km/s.
+_MIN_INTERVAL_RATIO = 1e-6
+
+
 def _check_times(t: ArrayLike, name: str) -> Array:
     arr = np.asarray(t, dtype=float)
     if arr.ndim != 1 or arr.shape[0] < 1:
@@ -421,6 +426,14 @@ def _check_demonstration(t: ArrayLike, y: ArrayLike) -> tuple[Array, Array, bool
     t_arr = _check_times(t, "t")
     if len(t_arr) < 2:
         raise ValueError("t must hold at least 2 samples")
+    intervals = np.diff(t_arr)
+    tight = intervals < _MIN_INTERVAL_RATIO * np.median(intervals)
+    if np.any(tight):
+        k = int(np.flatnonzero(tight)[0])
+        raise ValueError(
+            f"t: samples {k} and {k + 1} are {intervals[k]:.3g} s apart, less than "
+            f"{_MIN_INTERVAL_RATIO:g} of the median interval; drop or merge duplicate stamps"
+        )
     y_arr = np.asarray(y, dtype=float)
     one_dimensional = y_arr.ndim == 1
     if one_dimensional:
