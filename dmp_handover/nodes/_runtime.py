@@ -8,15 +8,19 @@ out-of-range values are refused by rclpy itself.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,8 @@ def run_node(
     """
     rclpy.init(args=args)
     node = None
+    executor = None
+    status = 0
     try:
         node = node_factory()
         executor = executor_factory()
@@ -81,11 +87,63 @@ def run_node(
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # refused configuration (a bad file, a bad parameter)
+    except (ValueError, ParameterException) as exc:  # refused configuration (file, parameter)
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
+        status = 2
     finally:
-        if node is not None:
-            node.destroy_node()
+        # a second SIGINT while cleaning up must not leave a bag or the DDS participant open
+        try:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+        except KeyboardInterrupt:
+            if node is not None:
+                node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status
+
+
+def parameter_kwargs(kwargs: dict[str, Any], names: set[str]) -> dict[str, Any]:
+    """Move keyword arguments named like parameters into ``parameter_overrides``.
+
+    ``BagReplay(bag="x", deterministic=True, context=ctx)`` is then the same as passing
+    ``parameter_overrides=[Parameter("bag", value="x"), ...]``; explicit keywords win.
+    """
+    overrides = [Parameter(k, value=_plain(v)) for k, v in kwargs.items() if k in names]
+    rest = {k: v for k, v in kwargs.items() if k not in names}
+    if overrides:
+        named = {p.name for p in overrides}
+        rest["parameter_overrides"] = [
+            p for p in rest.get("parameter_overrides", []) if p.name not in named
+        ] + overrides
+    return rest
+
+
+def _plain(value: Any) -> Any:
+    """A Python value as a ROS parameter value (paths as strings, [] as the empty string list)."""
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value] if value else [""]
+    return value
+
+
+def message_class(msgtype: str) -> type:
+    """The Python class of a ROS 2 message type name (``pkg/msg/Name``).
+
+    Raises
+    ------
+    ValueError
+        If the name is malformed or the package is not importable.
+    """
+    parts = msgtype.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f"message type: expected 'pkg/msg/Name', got {msgtype!r}")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"message type {msgtype!r} is not available: {exc}") from exc
+

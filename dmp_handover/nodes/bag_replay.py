@@ -1,0 +1,466 @@
+"""``bag_replay``: play a recording's topics with their timing and publish ``/clock``.
+
+Two modes:
+
+- real time (``deterministic: false``): messages are published when the bag's log time, run at
+  ``rate`` times real time from ``start_offset`` seconds after the bag's first message, reaches
+  them; ``/clock`` follows the same time every ``clock_period_s`` (wall clock). ``loop`` starts
+  over at the end.
+- deterministic (``deterministic: true``): simulated time advances by ``clock_step`` per step,
+  with no reference to the wall clock. :meth:`BagReplay.step` publishes every message with log
+  time <= the new simulated time, then ``/clock``; the standalone node steps as fast as it can,
+  and with a ``sync_topic`` waits until that topic has had a message since the last step (so
+  the downstream nodes keep up; after ``sync_timeout_s`` of wall time it steps anyway). With
+  ``autoplay: false`` nothing runs by itself: the caller (``dmp_handover.orchestration``)
+  calls ``step()``.
+
+``/clock`` (``rosgraph_msgs/Clock``) carries the bag's log time, so nodes run with
+``use_sim_time: true`` see the recording's time. When the replay loops, simulated time jumps back
+to the start; the nodes of this package reset their filters and timeouts on such a jump.
+
+Topic names: each bag topic is published under its name without the leading "/", a relative
+name resolved in this node's namespace and subject to remapping: ``/body_tracking_data`` is
+published on ``body_tracking_data`` (``--ros-args -r __ns:=/sim`` gives
+``/sim/body_tracking_data``; ``-r body_tracking_data:=/kinect/bodies`` renames it). A ``/clock``
+topic in the bag is not replayed (this node publishes its own). Messages are published as the
+recorded bytes (no deserialisation), read with :func:`dmp_handover.recordings.iter_raw_messages`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from dmp_handover.errors import RecordingError
+from dmp_handover.nodes._runtime import (
+    ParameterSpec,
+    declare_parameters,
+    message_class,
+    parameter_kwargs,
+    run_node,
+)
+from dmp_handover.recordings import iter_raw_messages
+from dmp_handover.recordings.bag import open_bag
+
+PARAMETERS = (
+    ParameterSpec(
+        "bag",
+        "",
+        "rosbag2 directory to play; empty = the bundled demonstration recording",
+        read_only=True,
+    ),
+    ParameterSpec("rate", 1.0, "playback speed, times real time", low=0.01, high=100.0),
+    ParameterSpec(
+        "start_offset",
+        0.0,
+        "start this many seconds after the bag's first message, s",
+        low=0.0,
+        high=1.0e6,
+        read_only=True,
+    ),
+    ParameterSpec("loop", False, "start over at the end of the bag"),
+    ParameterSpec(
+        "topics",
+        [""],
+        "bag topics to play (with or without the leading '/'); [''] or [] = all",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "deterministic",
+        False,
+        "step simulated time by clock_step as fast as the graph keeps up, ignoring wall time",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "clock_step",
+        0.01,
+        "simulated time advanced per deterministic step, s (keep it at most the period of the "
+        "fastest topic so that subscribers' queues never overflow)",
+        low=1.0e-4,
+        high=10.0,
+    ),
+    ParameterSpec("publish_clock", True, "publish /clock (rosgraph_msgs/Clock) with the log time"),
+    ParameterSpec(
+        "clock_period_s",
+        0.01,
+        "real-time mode: wall-clock period of publishing due messages and /clock, s",
+        low=0.001,
+        high=1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "delay_s",
+        0.5,
+        "wall-clock wait before the first message so that subscribers are discovered, s",
+        low=0.0,
+        high=60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "autoplay",
+        True,
+        "play by itself; false = the in-process caller drives it (step() / play())",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "sync_topic",
+        "",
+        "deterministic mode: wait for a message on this topic between steps; empty = no wait",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "sync_type",
+        "",
+        "message type of sync_topic, e.g. sensor_msgs/msg/JointState; empty = discover it",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "sync_timeout_s",
+        1.0,
+        "deterministic mode: step anyway after this much wall time without a sync message, s",
+        low=0.001,
+        high=600.0,
+    ),
+)
+_PARAMETER_NAMES = {spec.name for spec in PARAMETERS}
+_CLOCK_TOPIC = "/clock"
+_BAG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def bag_topics(path: Path) -> tuple[dict[str, str], int, int]:
+    """``({topic: msgtype}, first log time ns, last log time ns)`` of a bag.
+
+    Raises
+    ------
+    RecordingError
+        If ``path`` is not a readable rosbag2 bag or holds no message.
+    """
+    with open_bag(path) as reader:
+        if reader.message_count == 0:
+            raise RecordingError(f"recording {path}: contains no messages")
+        topics = {topic: info.msgtype or "" for topic, info in reader.topics.items()}
+        return topics, int(reader.start_time), int(reader.end_time) - 1
+
+
+def _default_bag() -> Path:
+    from dmp_handover.recordings import bundled_recordings
+
+    try:
+        return Path(bundled_recordings()[0])
+    except (FileNotFoundError, IndexError, ValueError) as exc:
+        raise RecordingError(f"bag: no bag given and no bundled recording found ({exc})") from exc
+
+
+def _time_msg(ns: int) -> Time:
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+class BagReplay(Node):
+    """Node ``bag_replay`` (see the module docstring).
+
+    Keyword arguments named like a parameter (``bag=``, ``deterministic=``, ``clock_step=``...)
+    are parameter overrides; the others go to ``rclpy.node.Node``.
+
+    In-process API: :meth:`step`, :meth:`play`, :meth:`wait_for_subscribers`,
+    :attr:`sim_time_ns`, :attr:`done`, :attr:`start_time_ns`, :attr:`end_time_ns`,
+    :attr:`loop_count`, :attr:`published_count`.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs = parameter_kwargs(kwargs, _PARAMETER_NAMES)
+        kwargs.setdefault("node_name", "bag_replay")
+        super().__init__(**kwargs)
+        values = declare_parameters(self, PARAMETERS)
+        self._lock = threading.RLock()
+        self._rate = float(values["rate"])
+        self._loop = bool(values["loop"])
+        self._clock_step_ns = round(values["clock_step"] * 1e9)
+        self._publish_clock = bool(values["publish_clock"])
+        self._sync_timeout_s = float(values["sync_timeout_s"])
+        self._deterministic = bool(values["deterministic"])
+
+        self.bag_path = Path(values["bag"]) if values["bag"] else _default_bag()
+        available, first_ns, last_ns = bag_topics(self.bag_path)
+        self._topics = self._select_topics(available, [t for t in values["topics"] if t])
+        self.start_time_ns = first_ns + round(values["start_offset"] * 1e9)
+        self.end_time_ns = last_ns
+        if not self._topics:
+            raise RecordingError(f"{self.bag_path}: no topic to replay")
+        if self.start_time_ns > self.end_time_ns:
+            raise RecordingError(
+                f"start_offset: {values['start_offset']} s is beyond the end of {self.bag_path} "
+                f"({(last_ns - first_ns) * 1e-9:.3f} s long)"
+            )
+
+        self._bag_publishers = {
+            topic: self.create_publisher(message_class(msgtype), topic.lstrip("/"), _BAG_QOS)
+            for topic, msgtype in self._topics.items()
+        }
+        self._clock_publisher = self.create_publisher(ClockMsg, _CLOCK_TOPIC, 10)
+        self._messages: Iterator[Any] | None = None
+        self._pending: Any = None
+        self.sim_time_ns = self.start_time_ns
+        self.done = False
+        self.loop_count = 0
+        self.published_count = 0
+        self._rewind()
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._anchor: tuple[int, int] | None = None  # (steady ns, sim ns) of real-time playback
+        self._sync_topic = values["sync_topic"]
+        self._sync_type = values["sync_type"]
+        self._sync_subscription = None
+        self._last_step_wall = 0.0  # wall time of the last synced step; 0 = none yet
+        self._clock_period_s = float(values["clock_period_s"])
+        self._delay_s = float(values["delay_s"])
+        self._timer = None
+        if self._deterministic and self._sync_topic:
+            self._ensure_sync_subscription()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        mode = "deterministic" if self._deterministic else f"real time x{self._rate}"
+        self.get_logger().info(
+            f"replaying {self.bag_path} ({len(self._topics)} topics, "
+            f"{(self.end_time_ns - self.start_time_ns) * 1e-9:.2f} s, {mode})"
+        )
+        if values["autoplay"]:
+            self.play()
+
+    # -- setup -----------------------------------------------------------------------------------
+    def _select_topics(self, available: dict[str, str], wanted: list[str]) -> dict[str, str]:
+        available = {t: m for t, m in available.items() if t != _CLOCK_TOPIC}
+        if not wanted:
+            chosen = dict(available)
+        else:
+            by_name = {t.lstrip("/"): t for t in available}
+            unknown = [w for w in wanted if w.lstrip("/") not in by_name]
+            if unknown:
+                raise RecordingError(
+                    f"topics: {unknown} not in {self.bag_path} (it has {sorted(available)})"
+                )
+            chosen = {by_name[w.lstrip("/")]: available[by_name[w.lstrip("/")]] for w in wanted}
+        playable = {}
+        for topic, msgtype in chosen.items():
+            try:
+                message_class(msgtype)
+            except ValueError as exc:
+                self.get_logger().warning(f"{self.bag_path}: not replaying {topic}: {exc}")
+                continue
+            playable[topic] = msgtype
+        return playable
+
+    def _rewind(self) -> None:
+        """Restart reading at start_offset; simulated time back to the start."""
+        if self._messages is not None and hasattr(self._messages, "close"):
+            self._messages.close()
+        self._messages = iter_raw_messages(self.bag_path, topics=list(self._topics))
+        self._pending = None
+        self.sim_time_ns = self.start_time_ns
+        for raw in self._messages:
+            if raw.timestamp_ns >= self.start_time_ns:
+                self._pending = raw
+                break
+
+    def _publish_until(self, sim_ns: int) -> None:
+        """Publish every pending message with log time <= ``sim_ns``."""
+        while self._pending is not None and self._pending.timestamp_ns <= sim_ns:
+            raw = self._pending
+            self._bag_publishers[raw.topic].publish(bytes(raw.data))
+            self.published_count += 1
+            self._pending = next(self._messages, None) if self._messages is not None else None
+
+    def _publish_time(self, sim_ns: int) -> None:
+        self.sim_time_ns = sim_ns
+        if self._publish_clock:
+            self._clock_publisher.publish(ClockMsg(clock=_time_msg(sim_ns)))
+
+    # -- in-process API --------------------------------------------------------------------------
+    def step(self) -> bool:
+        """Advance simulated time by ``clock_step``: publish the messages due, then ``/clock``.
+
+        At the end of the bag: with ``loop``, the next step jumps simulated time back to the
+        start; without it, :attr:`done` becomes True.
+
+        Returns
+        -------
+        bool
+            False if the replay had already ended (nothing was published), else True.
+        """
+        with self._lock:
+            if self.done:
+                return False
+            if self._pending is None:  # everything published: loop or stop
+                if not self._loop:
+                    self.done = True
+                    return False
+                self._rewind()
+                self.loop_count += 1
+                self._publish_until(self.sim_time_ns)
+                self._publish_time(self.sim_time_ns)
+                return True
+            new_ns = self.sim_time_ns + self._clock_step_ns
+            self._publish_until(new_ns)
+            self._publish_time(new_ns)
+            if self._pending is None and not self._loop:
+                self.done = True
+            return True
+
+    def play(self) -> None:
+        """Start the timer that plays the bag (real time or deterministic); idempotent."""
+        if self._timer is not None:
+            if self._timer.is_canceled():
+                self._timer.reset()
+            return
+        self._started_wall = time.monotonic()
+        if not self._deterministic:
+            period = self._clock_period_s
+        elif self._sync_topic:
+            period = 1e-3  # steps come from sync messages; the timer handles the timeout
+        else:
+            period = 1e-4  # as fast as the executor allows
+        self._timer = self.create_timer(period, self._on_timer, clock=self._steady)
+
+    def wait_for_subscribers(self, timeout_s: float = 5.0, topics: list[str] | None = None) -> bool:
+        """Wait (wall clock) until each replayed topic (or ``topics``) has a subscriber.
+
+        Returns True if they all have one within ``timeout_s``. DDS discovery runs in the
+        background, so no executor needs to spin meanwhile.
+        """
+        wanted = [t for t in self._bag_publishers if topics is None or t.lstrip("/") in
+                  {w.lstrip("/") for w in topics}]  # fmt: skip
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if all(self._bag_publishers[t].get_subscription_count() > 0 for t in wanted):
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+
+    def destroy_node(self) -> None:
+        """Close the bag reader, then destroy the node."""
+        with self._lock:
+            if self._messages is not None and hasattr(self._messages, "close"):
+                self._messages.close()
+            self._messages, self._pending = None, None
+            self.done = True
+        super().destroy_node()
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """The replayed bag topics and their message types."""
+        return dict(self._topics)
+
+    def output_topic(self, bag_topic: str) -> str:
+        """The resolved name a bag topic is published on."""
+        return self._bag_publishers[bag_topic].topic_name
+
+    # -- timers and parameters -------------------------------------------------------------------
+    def _on_timer(self) -> None:
+        if self.done:
+            if self._timer is not None:
+                self._timer.cancel()
+            self.get_logger().info(f"finished replaying {self.bag_path}")
+            return
+        if time.monotonic() - self._started_wall < self._delay_s:
+            return
+        if not self._deterministic:
+            self._real_time_tick()
+        elif not self._sync_topic:
+            self.step()
+        else:
+            self._ensure_sync_subscription()
+            waited = time.monotonic() - self._last_step_wall
+            if self._last_step_wall and waited < self._sync_timeout_s:
+                return
+            if self._last_step_wall:
+                self.get_logger().warning(
+                    f"no message on {self._sync_topic} for {waited:.2f} s: stepping anyway",
+                    throttle_duration_sec=5.0,
+                )
+            self._synced_step()
+
+    def _synced_step(self) -> None:
+        self._last_step_wall = time.monotonic()
+        self.step()
+
+    def _on_sync(self, _msg: bytes) -> None:
+        if self._last_step_wall and not self.done:
+            self._synced_step()
+
+    def _real_time_tick(self) -> None:
+        with self._lock:
+            now = self._steady.now().nanoseconds
+            if self._anchor is None:
+                self._anchor = (now, self.sim_time_ns)
+            target = self._anchor[1] + round((now - self._anchor[0]) * self._rate)
+            if self._pending is None:
+                if not self._loop:
+                    self.done = True
+                    return
+                self._rewind()
+                self.loop_count += 1
+                self._anchor = (now, self.sim_time_ns)
+                target = self.sim_time_ns
+            self._publish_until(target)
+            self._publish_time(target)
+            if self._pending is None and not self._loop:
+                self.done = True
+
+    def _ensure_sync_subscription(self) -> None:
+        if self._sync_subscription is not None:
+            return
+        msgtype = self._sync_type
+        if not msgtype:
+            resolved = self.resolve_topic_name(self._sync_topic)
+            types = dict(self.get_topic_names_and_types()).get(resolved)
+            if not types:
+                return  # not discovered yet: steps go on at the sync timeout meanwhile
+            msgtype = types[0]
+        try:
+            cls = message_class(msgtype)
+        except ValueError as exc:
+            self.get_logger().warning(f"sync_topic: {exc}", throttle_duration_sec=5.0)
+            return
+        self._sync_subscription = self.create_subscription(
+            cls, self._sync_topic, self._on_sync, qos_profile_sensor_data, raw=True
+        )
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        with self._lock:
+            for p in parameters:
+                if p.name == "rate":
+                    self._rate = float(p.value)
+                    self._anchor = None  # re-anchor at the current simulated time
+                elif p.name == "loop":
+                    self._loop = bool(p.value)
+                    if self._loop and self.done:
+                        self.done = False
+                        if self._timer is not None:
+                            self.play()
+                elif p.name == "clock_step":
+                    self._clock_step_ns = round(float(p.value) * 1e9)
+                elif p.name == "publish_clock":
+                    self._publish_clock = bool(p.value)
+                elif p.name == "sync_timeout_s":
+                    self._sync_timeout_s = float(p.value)
+        return SetParametersResult(successful=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``bag_replay`` executable."""
+    return run_node(BagReplay, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
