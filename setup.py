@@ -33,7 +33,6 @@ setup(
     maintainer_email="dev@dmp-handover.invalid",
     description="Human-robot handover with Dynamic Movement Primitives on a KUKA LWR 4+",
     license="Apache-2.0",
-    tests_require=["pytest"],
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [

@@ -64,7 +64,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from dmp_handover.orchestration import run_demo
 
-    run_demo(bag=Path(args.bag) if args.bag else None, out_dir=Path(args.out))
+    run_demo(
+        bag=Path(args.bag) if args.bag else None,
+        out_dir=Path(args.out),
+        start=args.start,
+        mode="realtime" if args.realtime else "deterministic",
+    )
     return 0
 
 
@@ -87,6 +92,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="run the whole ROS 2 graph over a recording and evaluate it")
     p.add_argument("--bag", help="recording to replay (default: the bundled demo sequence)")
     p.add_argument("--out", default=str(DEFAULT_OUT / "demo"), help="output directory")
+    p.add_argument(
+        "--start", choices=["receiver_onset", "auto"], default="receiver_onset",
+        help="start the motion when the recorded receiver started (as evaluate does), or let "
+        "dmp_node detect the partner's onset itself",
+    )
+    p.add_argument(
+        "--realtime", action="store_true",
+        help="replay at wall-clock speed instead of the deterministic simulated clock",
+    )
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("evaluate", help="the paper's experiment without ROS (section IV)")

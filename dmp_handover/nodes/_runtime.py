@@ -87,6 +87,11 @@ def run_node(
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # a SIGINT landing while rclpy converts a message surfaces as a RuntimeError
+        # ("Unable to convert call argument"); after SIGINT the context is shut down
+        if rclpy.ok():
+            raise
     except (ValueError, ParameterException) as exc:  # refused configuration (file, parameter)
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         status = 2

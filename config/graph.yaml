@@ -1,0 +1,46 @@
+# The node graph of dmp_handover (CONTRACTS.md section 3), built from Python by
+# dmp_handover.orchestration.build_graph (all nodes in one process and one executor, or one
+# process per node) and run over a recording by `dmp-handover demo`.
+#
+# nodes: <node name>:
+#   executable   the console script / `ros2 run dmp_handover <executable>`
+#   params_file  ROS 2 parameter file(s) in config/ (applied first, in order)
+#   parameters   ROS parameters; ROS types are strict: write floats with a decimal point
+#   remappings   {from: to} topic remappings
+# use_sim_time: every node runs on /clock (published by bag_replay).
+use_sim_time: true
+
+nodes:
+  bag_replay:
+    executable: bag_replay
+    params_file: bag_replay.yaml   # run_demo sets the recording and the deterministic stepping
+  skeleton_adapter:
+    executable: skeleton_adapter
+    params_file: skeleton_adapter.yaml  # run_demo sets the camera pose (in lwr_base)
+  dmp_node:
+    executable: dmp_node
+    params_file: [dmp_node.yaml, safety.yaml]
+  lwr_driver:
+    executable: lwr_driver
+    params_file: lwr_driver.yaml  # run_demo sets the initial posture
+  robot_recorder:
+    executable: robot_recorder
+    parameters:
+      topics: [joint_states, lwr/ee_pose, lwr/joint_trajectory, dmp/cartesian_setpoint, human/hand]
+
+# `dmp-handover demo` (dmp_handover.orchestration.run_demo)
+demo:
+  # Simulated time advanced per step (s): the control period of dmp_node at 500 Hz, so that
+  # every control cycle runs exactly once per step whatever the machine's speed.
+  clock_step_s: 0.002
+  # When the robot starts moving:
+  #   receiver_onset  dmp/start is called when the recorded receiver started moving (detected
+  #                   from the mocap, as `dmp-handover evaluate` starts its DMPs)
+  #   auto            dmp_node's own onset detection of the giver's hand moving toward it
+  start: receiver_onset
+  # Camera pose (depth_camera_link in lwr_base) when the recording carries no camera_in_mocap.
+  camera_in_lwr_base:
+    position: [0.0, 0.0, 0.4]
+    orientation: [-0.5, 0.5, -0.5, 0.5]
+  # Wall-clock bound for the in-process nodes to discover each other before replay starts (s).
+  discovery_timeout_s: 10.0

@@ -1,0 +1,396 @@
+"""dmp_node alone, fed by a test publisher, on simulated time stepped by the test (issue 6).
+
+The rig publishes ``/clock`` in steps of one control period (2 ms), the partner's hand on
+``human/hand`` and ``joint_states`` (a perfect driver: the measured joints are the last
+setpoint), then runs the executor until no callback is ready, so every control cycle runs
+exactly once per step and nothing depends on the machine's speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor, TimeoutException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from dmp_handover.dmp import DMP, GoalVelocityEstimator
+from dmp_handover.kinematics import LwrKinematics
+from dmp_handover.nodes.dmp_node import DmpNode, State
+from dmp_handover.safety import SafetyEnvelope, SafetyLimits
+
+pytestmark = pytest.mark.ros
+
+PERIOD_NS = 2_000_000  # 500 Hz, the default rate
+PERIOD_S = PERIOD_NS * 1e-9
+T0_NS = 100 * 1_000_000_000  # simulated time at the start of each test
+DEMO_TAU_S = 1.0
+START_HAND = np.array([0.65, 0.05, -0.3])  # a handover target in lwr_base, in the workspace
+
+
+@pytest.fixture(scope="module")
+def kinematics() -> LwrKinematics:
+    return LwrKinematics()
+
+
+@pytest.fixture(scope="module")
+def dmp_file(tmp_path_factory) -> str:
+    """A 3-D decoupled DMP (with kv = D) learned from a minimum-jerk reach in lwr_base."""
+    t = np.linspace(0.0, DEMO_TAU_S, 201)
+    u = t / DEMO_TAU_S
+    s = 10 * u**3 - 15 * u**4 + 6 * u**5
+    x0, goal = np.array([0.3, 0.0, -0.5]), np.array([0.6, 0.05, -0.3])
+    y = x0 + np.outer(s, goal - x0) + np.outer(np.sin(np.pi * u), [0.0, 0.04, 0.06])
+    dmp = DMP.learn(t, y, formulation="decoupled", K=150.0, mu=0.7, sigma=0.05,
+                    kv=2.0 * np.sqrt(150.0))  # fmt: skip
+    path = tmp_path_factory.mktemp("dmp") / "dmp.yaml"
+    dmp.save(path)
+    return str(path)
+
+
+class Rig:
+    """dmp_node plus a test publisher and a perfect driver, on stepped simulated time."""
+
+    def __init__(self, dmp_file: str, kinematics: LwrKinematics, **parameters) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        overrides = [Parameter("use_sim_time", value=True), Parameter("dmp_file", value=dmp_file)]
+        overrides += [Parameter(k, value=v) for k, v in parameters.items()]
+        self.node = DmpNode(context=self.context, parameter_overrides=overrides)
+        self.k = kinematics
+        self.peer = Node("dmp_node_test_peer", context=self.context)
+        self.clock_pub = self.peer.create_publisher(Clock, "/clock", 10)
+        self.hand_pub = self.peer.create_publisher(PoseStamped, "human/hand", 10)
+        self.joint_pub = self.peer.create_publisher(JointState, "joint_states", 10)
+        self.setpoints: list[tuple[int, np.ndarray]] = []
+        self.cartesian: list[np.ndarray] = []
+        self.peer.create_subscription(
+            JointTrajectory, "lwr/joint_trajectory", self._on_setpoint, 100
+        )
+        self.peer.create_subscription(
+            PoseStamped, "dmp/cartesian_setpoint", self._on_cartesian, 100
+        )
+        self.start_client = self.peer.create_client(Trigger, "dmp/start")
+        self.reset_client = self.peer.create_client(Trigger, "dmp/reset")
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        self.now_ns = T0_NS
+        self.q = kinematics.ready_posture()
+        self.publish_joints = True
+        self._wait_for_connections()
+        self.step()  # the first control cycle only starts the node's time base
+
+    def _on_setpoint(self, msg: JointTrajectory) -> None:
+        assert list(msg.joint_names) == list(self.k.joint_names)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self.setpoints.append((stamp, np.array(msg.points[0].positions)))
+        self.q = self.setpoints[-1][1]
+
+    def _on_cartesian(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        self.cartesian.append(np.array([p.x, p.y, p.z]))
+
+    def _wait_for_connections(self) -> None:
+        pubs = [self.clock_pub, self.hand_pub, self.joint_pub]
+        for _ in range(500):
+            if all(p.get_subscription_count() > 0 for p in pubs) and \
+                    self.start_client.service_is_ready() and self.reset_client.service_is_ready():
+                return
+            self.executor.spin_once(timeout_sec=0.01)
+        raise RuntimeError("test publishers never matched dmp_node")
+
+    def idle(self) -> None:
+        """Run callbacks until a batch finds none ready (rclpy ends every batch of a
+        zero-timeout wait with TimeoutException, even one that did work)."""
+        while True:
+            ran = 0
+            while True:
+                try:
+                    handler, _, _ = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
+                except TimeoutException:
+                    break
+                handler()
+                handler.result()
+                ran += 1
+            if ran == 0:
+                return
+
+    def _stamp(self, msg_header) -> None:
+        msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(self.now_ns, 1_000_000_000)
+
+    def send_hand(self, position, frame: str = "lwr_base") -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        self._stamp(msg.header)
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
+        msg.pose.orientation.w = 1.0
+        self.hand_pub.publish(msg)
+
+    def step(self, hand=None, n: int = 1) -> None:
+        """Inputs first (hand, joints), then advance the clock by one period: one cycle each."""
+        for _ in range(n):
+            if hand is not None:
+                self.send_hand(hand(self.now_ns) if callable(hand) else hand)
+            if self.publish_joints:
+                js = JointState(name=list(self.k.joint_names), position=[float(v) for v in self.q])
+                self._stamp(js.header)
+                self.joint_pub.publish(js)
+            self.idle()
+            self.now_ns += PERIOD_NS
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(self.now_ns, 1_000_000_000)
+            self.clock_pub.publish(clock)
+            self.idle()
+
+    def call(self, client) -> Trigger.Response:
+        future = client.call_async(Trigger.Request())
+        for _ in range(1000):
+            if future.done():
+                return future.result()
+            self.executor.spin_once(timeout_sec=0.01)
+        raise RuntimeError("service did not answer")
+
+    def close(self) -> None:
+        if not self.context.ok():
+            return
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def make_rig(dmp_file, kinematics):
+    rigs = []
+
+    def make(**parameters) -> Rig:
+        rig = Rig(dmp_file, kinematics, **parameters)
+        rigs.append(rig)
+        return rig
+
+    yield make
+    for rig in rigs:
+        rig.close()
+
+
+def _assert_within_limits(rig: Rig, setpoints: list[np.ndarray]) -> None:
+    """Positions inside the joint range, finite differences under the velocity limit.
+
+    The envelope samples one trajectory whose velocity never exceeds the limit, so a finite
+    difference over one period is at most v_max * dt; 1e-9 rad absorbs rounding.
+    """
+    q = np.array(setpoints)
+    assert np.all(np.isfinite(q))
+    assert np.all(q >= rig.k.lower - 1e-12) and np.all(q <= rig.k.upper + 1e-12)
+    steps = np.abs(np.diff(q, axis=0))
+    assert np.all(steps <= rig.k.velocity_limit * PERIOD_S + 1e-9)
+
+
+def test_gain_parameters_default_to_the_dmp_file(make_rig, dmp_file):
+    rig = make_rig()
+    stored = DMP.load(dmp_file)
+    assert rig.node.get_parameter("formulation").value == "decoupled"
+    assert rig.node.get_parameter("K").value == pytest.approx(stored.K)
+    assert rig.node.get_parameter("D").value == 0.0  # critical damping, as stored
+    assert rig.node.get_parameter("kv").value == pytest.approx(stored.kv)
+    assert rig.node.get_parameter("mu").value == pytest.approx(0.7)
+    assert rig.node.dmp.K == pytest.approx(stored.K)
+
+
+def test_setpoints_follow_the_library_step_through_ik(make_rig, kinematics, dmp_file):
+    """Cartesian setpoints are DMP.step with the latest goal and its causal velocity; joint
+    setpoints are that point through the LWR IK and the safety envelope."""
+    rig = make_rig(auto_start=False)
+
+    def hand(now_ns: int) -> np.ndarray:  # the partner's hand drifting at 0.1 m/s toward -x
+        return START_HAND + np.array([-0.1, 0.02, 0.0]) * (now_ns - T0_NS) * 1e-9
+
+    rig.step(hand, n=5)
+    q0 = rig.q.copy()
+    assert rig.call(rig.start_client).success
+    assert rig.node.state is State.RUNNING
+    n_cycles = 400
+    rig.setpoints.clear()
+    rig.cartesian.clear()
+    start_ns = rig.now_ns
+    rig.step(hand, n=n_cycles)
+    assert len(rig.setpoints) == n_cycles
+
+    # The same chain, computed here from the library alone.
+    dmp = DMP.load(dmp_file)
+    estimator = GoalVelocityEstimator(3, cutoff_hz=5.0)
+    for k in range(5):
+        estimator.update((T0_NS + (k + 1) * PERIOD_NS) * 1e-9, hand(T0_NS + (k + 1) * PERIOD_NS))
+    x0 = kinematics.forward(q0)[:3, 3]
+    goal = hand(start_ns - PERIOD_NS)
+    it = dmp.start(x0=x0, goal=goal)
+    toward = (goal - x0) * np.array([1.0, 1.0, 0.0])
+    palm = kinematics.handover_rotation(toward)[:, 2]  # orientation "palm" (the default)
+    envelope = SafetyEnvelope(kinematics, SafetyLimits.from_kinematics(kinematics), PERIOD_S)
+    envelope.reset(q0)
+    q = q0
+    for k in range(n_cycles):
+        sample_ns = start_ns + k * PERIOD_NS  # the hand sent just before cycle k
+        goal = hand(sample_ns)
+        velocity = estimator.update(sample_ns * 1e-9, goal)
+        x = it.step(PERIOD_S, goal, velocity)
+        ik = kinematics.solve(x, q, palm_normal=palm,
+                              max_joint_step=kinematics.velocity_limit * PERIOD_S)  # fmt: skip
+        q = envelope.filter(ik.q)
+        # Same operations on the same numbers: equal up to rounding.
+        np.testing.assert_allclose(rig.cartesian[k], x, atol=1e-9)
+        np.testing.assert_allclose(rig.setpoints[k][1], q, atol=1e-9)
+    # and the arm got somewhere: the tool moved toward the hand by more than 10 cm
+    assert np.linalg.norm(kinematics.forward(rig.q)[:3, 3] - x0) > 0.1
+
+
+def test_start_is_refused_without_a_goal_or_joint_states(make_rig):
+    rig = make_rig(auto_start=False)
+    rig.step(n=3)
+    response = rig.call(rig.start_client)
+    assert not response.success and "human/hand" in response.message
+    assert rig.node.state is State.IDLE
+
+    rig.publish_joints = False
+    rig.step(START_HAND, n=200)  # 0.4 s without joint_states: stale (timeout 0.2 s)
+    response = rig.call(rig.start_client)
+    assert not response.success and "joint_states" in response.message
+    assert rig.node.state is State.IDLE
+
+
+def test_reset_returns_to_idle_and_stops_the_setpoints(make_rig):
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=50)
+    assert rig.node.state is State.RUNNING and len(rig.setpoints) == 50
+    assert not rig.call(rig.start_client).success  # already running
+    assert rig.call(rig.reset_client).success
+    assert rig.node.state is State.IDLE
+    count = len(rig.setpoints)
+    rig.step(START_HAND, n=50)
+    assert len(rig.setpoints) == count  # IDLE publishes nothing
+    assert rig.call(rig.start_client).success  # a new motion from where the arm is
+
+
+def _approaching(speed_mps: float, direction: float, after_s: float = 0.2):
+    """A hand still for ``after_s``, then moving along x at ``speed_mps`` (sign: direction)."""
+
+    def hand(now_ns: int) -> np.ndarray:
+        moving = max(0.0, (now_ns - T0_NS) * 1e-9 - after_s)
+        return START_HAND + np.array([direction * speed_mps * moving, 0.0, 0.0])
+
+    return hand
+
+
+def test_auto_start_when_the_hand_moves_toward_the_robot(make_rig):
+    rig = make_rig(onset_speed_mps=0.15, onset_duration_s=0.1)
+    rig.step(_approaching(0.0, -1.0), n=100)
+    assert rig.node.state is State.IDLE  # a still hand starts nothing
+    rig.close()
+    rig = make_rig(onset_speed_mps=0.15, onset_duration_s=0.1)
+    rig.step(_approaching(0.4, -1.0), n=100)  # 0.2 s still
+    assert rig.node.state is State.IDLE
+    # Toward the robot (-x) at 0.4 m/s: the onset needs the speed estimate (a 0.1 s window) above
+    # 0.15 m/s for 0.1 s, so it is found within 0.1 + 0.1 s of the hand starting to move.
+    rig.step(_approaching(0.4, -1.0), n=125)
+    assert rig.node.state is State.RUNNING
+
+
+def test_no_auto_start_when_the_hand_moves_away_or_auto_start_is_off(make_rig):
+    rig = make_rig()
+    rig.step(_approaching(0.4, +1.0), n=300)  # away from the robot (+x)
+    assert rig.node.state is State.IDLE
+    rig.close()
+    rig = make_rig(auto_start=False)
+    rig.step(_approaching(0.4, -1.0), n=300)
+    assert rig.node.state is State.IDLE
+
+
+def test_silent_goal_decelerates_and_holds_within_limits(make_rig):
+    rig = make_rig(auto_start=False, goal_timeout_s=0.1)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=150)  # 0.3 s into the motion: the arm is moving
+    assert rig.node.state is State.RUNNING
+    moving = np.abs(rig.setpoints[-1][1] - rig.setpoints[-2][1]).max()
+    assert moving > 1e-5
+    rig.step(n=60)  # hand silent for 0.12 s > 0.1 s
+    assert rig.node.state is State.HOLDING
+    rig.step(n=500)  # the brake takes at most |dq| / a_max ~ 0.25 s
+    last = [q for _, q in rig.setpoints[-50:]]
+    np.testing.assert_array_equal(last[0], last[-1])  # at rest, holding
+    _assert_within_limits(rig, [q for _, q in rig.setpoints])
+
+
+def test_stale_joint_states_stop_the_motion(make_rig):
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=100)
+    rig.publish_joints = False
+    rig.step(START_HAND, n=150)  # 0.3 s > joint_state_timeout_s 0.2 s
+    assert rig.node.state is State.HOLDING
+
+
+def test_no_setpoint_leaves_the_limits_whatever_the_goal(make_rig):
+    """Goals that jump across (and beyond) the workspace, non-finite ones, foreign frames."""
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        jump = rng.uniform([-1.5, -1.5, -2.0], [2.0, 1.5, 1.0])
+        rig.step(jump, n=15)
+        rig.send_hand([np.nan, 0.0, 0.0])
+        rig.send_hand([5.0, 5.0, 5.0], frame="depth_camera_link")
+    assert rig.node.state is State.RUNNING
+    assert len(rig.setpoints) > 500
+    _assert_within_limits(rig, [q for _, q in rig.setpoints])
+
+
+def test_dmp_gains_change_between_motions_only(make_rig):
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=10)
+    result = rig.node.set_parameters([Parameter("K", value=300.0)])[0]
+    assert not result.successful and "running" in result.reason
+    assert rig.node.dmp.K == pytest.approx(150.0)
+
+    assert rig.call(rig.reset_client).success
+    assert rig.node.set_parameters([Parameter("K", value=300.0)])[0].successful
+    assert rig.node.dmp.K == pytest.approx(300.0)
+    assert rig.node.dmp.D == pytest.approx(2.0 * np.sqrt(300.0))  # D = 0: critical damping
+    assert rig.node.set_parameters([Parameter("mu", value=0.5)])[0].successful
+    assert np.allclose(rig.node.dmp.mu, 0.5)
+
+    refused = rig.node.set_parameters([Parameter("formulation", value="spline")])[0]
+    assert not refused.successful and "formulation" in refused.reason
+    out_of_range = rig.node.set_parameters([Parameter("K", value=-1.0)])[0]
+    assert not out_of_range.successful
+    missing = rig.node.set_parameters([Parameter("dmp_file", value="/nonexistent/dmp.yaml")])[0]
+    assert not missing.successful
+    assert rig.node.dmp.K == pytest.approx(300.0)  # nothing refused was applied
+    assert rig.call(rig.start_client).success  # and the new DMP runs
+
+
+def test_time_jumping_back_resets_to_idle(make_rig):
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=20)
+    rig.now_ns = T0_NS - 10 * PERIOD_NS  # a looping replay starts over
+    rig.step(START_HAND, n=2)
+    assert rig.node.state is State.IDLE
+    count = len(rig.setpoints)
+    rig.step(START_HAND, n=20)
+    assert len(rig.setpoints) == count

@@ -1,0 +1,251 @@
+"""Building the graph from Python, one process or one process per node, and the demo (issue 6)."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from dmp_handover.errors import InputError
+from dmp_handover.orchestration import (
+    NODE_MODULES,
+    build_graph,
+    load_graph_config,
+    node_class,
+    node_parameters,
+    run_demo,
+)
+
+pytestmark = pytest.mark.ros
+
+CONTRACT_FIELDS = {"bag", "formulation", "rmse_m", "final_error_m", "reversal_m",
+                   "time_to_goal_s", "peak_speed_mps"}  # fmt: skip
+
+
+def _bundled_bag():
+    from dmp_handover.recordings import bundled_recordings
+
+    return bundled_recordings()[0]
+
+
+# ---------------------------------------------------------------------------------- config
+def test_bundled_config_builds_every_node_of_the_package():
+    cfg = load_graph_config()
+    assert set(cfg["nodes"]) == set(NODE_MODULES)
+    assert cfg["use_sim_time"] is True
+    for entry in cfg["nodes"].values():
+        assert node_class(entry["module"]).__module__ == entry["module"]
+        for path in entry["params_files"]:
+            assert path.is_file()
+
+
+@pytest.mark.parametrize(
+    ("nodes", "message"),
+    [
+        ({"x": {"executable": "no_such_node"}}, "unknown executable"),
+        ({"dmp_node": {"executable": "dmp_node", "colour": "red"}}, "unknown keys"),
+        ({"dmp_node": {"executable": "dmp_node", "params_file": "missing.yaml"}}, "not found"),
+        ({"dmp_node": ["not", "a", "mapping"]}, "must be a mapping"),
+        ({}, "non-empty 'nodes'"),
+    ],
+)
+def test_bad_config_is_refused_naming_the_entry(nodes, message):
+    with pytest.raises(InputError, match=message):
+        load_graph_config({"nodes": nodes})
+
+
+def test_parameters_come_from_files_then_config_then_overrides(tmp_path):
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump({
+        "/**": {"ros__parameters": {"goal_timeout_s": 0.3}},
+        "my_dmp": {"ros__parameters": {"rate_hz": 250.0, "safety": {"max_tool_speed": 0.5}}},
+        "someone_else": {"ros__parameters": {"rate_hz": 1.0}},
+    }))  # fmt: skip
+    cfg = load_graph_config({"nodes": {"my_dmp": {
+        "executable": "dmp_node", "params_file": str(params),
+        "parameters": {"rate_hz": 400, "auto_start": False},
+    }}})  # fmt: skip
+    values = node_parameters("my_dmp", cfg["nodes"]["my_dmp"], True, {"auto_start": True})
+    assert values["goal_timeout_s"] == 0.3  # /** applies to every node
+    assert values["safety.max_tool_speed"] == 0.5  # nested mappings are dotted names
+    assert values["rate_hz"] == 400.0 and isinstance(values["rate_hz"], float)  # typed as declared
+    assert values["auto_start"] is True  # overrides win
+    assert values["use_sim_time"] is True
+
+
+# ---------------------------------------------------------------------------------- in-process
+def _demo_like_overrides(tmp_path, clock_step=0.002):
+    return {
+        "bag_replay": {"bag": str(_bundled_bag()), "deterministic": True, "autoplay": False,
+                       "clock_step": clock_step, "delay_s": 0.0},
+        "dmp_node": {"auto_start": False},
+        "robot_recorder": {"output": str(tmp_path / "robot")},
+    }  # fmt: skip
+
+
+def _joint_trace(graph, steps: int, start_step: int) -> np.ndarray:
+    """The joint setpoints of ``steps`` deterministic steps, dmp/start after ``start_step``."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    trace = []
+    probe = graph.node("lwr_driver")
+    sub = probe.create_subscription(
+        JointTrajectory, "lwr/joint_trajectory",
+        lambda m: trace.append(list(m.points[0].positions)), 100,
+    )  # fmt: skip
+    assert graph.wait_for_connections(10.0)
+    replay = graph.node("bag_replay")
+    for k in range(steps):
+        assert replay.step()
+        graph.spin_until_idle()
+        if k == start_step:
+            ok, message = graph.call_trigger("dmp/start")
+            assert ok, message
+    probe.destroy_subscription(sub)
+    return np.array(trace)
+
+
+def test_in_process_graph_is_deterministic_on_stepped_time(tmp_path):
+    """Two runs of the same steps give the same setpoints, bit for bit: nothing depends on the
+    wall clock or on the machine's speed."""
+    traces = []
+    for run in range(2):
+        overrides = _demo_like_overrides(tmp_path / str(run))
+        with build_graph(overrides=overrides, isolated=True) as graph:
+            assert set(graph.nodes) >= set(NODE_MODULES)
+            # 1.2 s of the recording, dmp/start after 0.9 s (about when the receiver moves)
+            traces.append(_joint_trace(graph, steps=600, start_step=450))
+    assert len(traces[0]) > 50  # the arm was commanded
+    np.testing.assert_array_equal(traces[0], traces[1])
+
+
+def test_isolated_graph_hears_no_other_participant():
+    """A deterministic run must not take messages from another ROS process on its domain."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+
+    outsider_context = Context()
+    rclpy.init(context=outsider_context)
+    outsider = Node("outsider", context=outsider_context)
+    clock = outsider.create_publisher(Clock, "/clock", 10)
+    try:
+        with build_graph(nodes=["lwr_driver"], isolated=True) as graph:
+            driver = graph.node("lwr_driver")
+            for k in range(50):
+                clock.publish(Clock(clock=rclpy.time.Time(seconds=100.0 + k).to_msg()))
+                graph.spin_once(0.02)
+            assert driver.get_clock().now().nanoseconds == 0  # never got the outsider's /clock
+            assert driver.count_publishers("/clock") == 0
+    finally:
+        outsider.destroy_node()
+        rclpy.shutdown(context=outsider_context)
+
+
+def test_remappings_and_names_apply_in_process(tmp_path):
+    cfg = load_graph_config()
+    driver = cfg["nodes"]["lwr_driver"]
+    cfg["nodes"] = {"arm": {**driver, "remappings": {"joint_states": "/arm/js"}}}
+    with build_graph(cfg) as graph:
+        node = graph.node("arm")
+        assert node.get_name() == "arm"
+        assert "/arm/js" in {p.topic_name for p in node.publishers}
+        assert node.get_parameter("use_sim_time").value is True
+    with pytest.raises(InputError, match="unknown node"):
+        build_graph(nodes=["no_such_node"])
+
+
+# ---------------------------------------------------------------------------------- processes
+def test_one_process_per_node_starts_and_stops_cleanly(tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    context = Context()
+    rclpy.init(context=context)
+    observer = Node("orchestration_test_observer", context=context)
+    graph = build_graph(nodes=["lwr_driver", "dmp_node"], processes=True, workdir=tmp_path,
+                        overrides={"dmp_node": {"auto_start": False}})  # fmt: skip
+    try:
+        deadline = time.monotonic() + 45.0  # start-up on 2 busy cores: a time-out, not a speed
+        names: set[str] = set()
+        while time.monotonic() < deadline and not {"lwr_driver", "dmp_node"} <= names:
+            names |= {n for n, _ in observer.get_node_names_and_namespaces()}
+            assert all(graph.running().values()), _logs(graph)
+            time.sleep(0.2)
+        assert {"lwr_driver", "dmp_node"} <= names, _logs(graph)
+        params = yaml.safe_load((tmp_path / "dmp_node.params.yaml").read_text())
+        assert params["dmp_node"]["ros__parameters"]["auto_start"] is False
+    finally:
+        codes = graph.shutdown()
+        observer.destroy_node()
+        rclpy.shutdown(context=context)
+    assert codes == {"lwr_driver": 0, "dmp_node": 0}, _logs(graph)
+    for log in graph.logs.values():
+        assert "Traceback" not in log.read_text()
+
+
+def _logs(graph) -> str:
+    return "\n".join(f"--- {n}\n{p.read_text()}" for n, p in graph.logs.items() if p.exists())
+
+
+# ---------------------------------------------------------------------------------- the demo
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    return run_demo(None, out, progress=False, quiet=True)
+
+
+@pytest.mark.slow
+def test_demo_writes_the_contract_outputs(demo):
+    out = demo.out_dir
+    data = json.loads((out / "metrics.json").read_text())
+    assert set(data) >= {"demo", "results"} and len(data["results"]) == 1
+    row = data["results"][0]
+    assert CONTRACT_FIELDS <= set(row)
+    assert row["formulation"] in {"original", "bio", "decoupled", "decoupled_kv"}
+    assert (out / "robot" / "metadata.yaml").is_file()
+    from dmp_handover.recordings import read_topics
+
+    recorded = set(read_topics(out / "robot"))
+    assert {"/joint_states", "/lwr/ee_pose", "/lwr/joint_trajectory"} <= recorded
+    assert {p.name for p in out.glob("*.png")} >= {"demo_tool_path.png", "demo_joints.png"}
+
+
+@pytest.mark.slow
+def test_demo_robot_reaches_the_hand_along_the_evaluated_path(demo):
+    """End to end on the bundled demonstration, deterministic mode (issue 6 thresholds).
+
+    The robot runs the same DMP as ``evaluate`` from the same start; it sees the giver's hand
+    through the Kinect skeleton (latency, noise, One Euro filter) instead of the mocap marker,
+    and its tool lags its setpoints by the arm's limits, so its path differs from evaluate's by
+    a few millimetres to centimetres: the issue's bounds are 3 cm at the exchange and 2 cm RMS.
+    """
+    row = demo.metrics["results"][0]
+    summary = (f"final error {row['final_error_m']:.4f} m, RMS to evaluate "
+               f"{row['rmse_vs_evaluate_m']:.4f} m, RMSE to the receiver {row['rmse_m']:.4f} m")
+    assert row["final_error_m"] < 0.03, summary
+    assert row["rmse_vs_evaluate_m"] < 0.02, summary
+
+
+@pytest.mark.slow
+def test_demo_robot_stays_within_its_joint_limits(demo):
+    from dmp_handover.kinematics import LwrKinematics
+
+    k = LwrKinematics()
+    q = demo.run.joints
+    assert q.shape[0] > 100
+    assert np.all(q >= k.lower - 1e-9) and np.all(q <= k.upper + 1e-9)
+    dq = np.abs(np.diff(q, axis=0)) / np.diff(demo.run.t_joints)[:, None]
+    assert np.all(dq <= k.velocity_limit * (1 + 1e-6) + 1e-9)
+    assert demo.metrics["results"][0]["dmp_late_cycles"] == 0  # deterministic: never late
+
+
+def test_demo_refuses_a_missing_bag(tmp_path):
+    with pytest.raises(InputError, match="no such recording"):
+        run_demo(tmp_path / "nope", tmp_path / "out", progress=False, quiet=True)
+
