@@ -1,0 +1,344 @@
+"""A mock of the LWR 4+ joint position interface (FRI joint position mode), without ROS.
+
+Three pieces, used by the ``lwr_driver`` node:
+
+- :func:`parse_joint_command`: checks a joint command (names, positions, velocities, times) and
+  puts it in the robot's joint order; anything unusable raises :class:`InputError` with the reason.
+- :class:`JointCommand`: what the arm is told to do, sampled at any time: a setpoint, or a
+  trajectory interpolated linearly between its points by their times.
+- :class:`JointDynamics`: how the arm follows it: a second-order response per joint, with the
+  position, velocity and acceleration limits of the arm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from dmp_handover.errors import InputError
+
+# Integration sub-step: ω h at most this (semi-implicit Euler is accurate to ~0.5 % there).
+_MAX_OMEGA_STEP = 0.05
+
+
+class JointCommand:
+    """A setpoint or a trajectory in joint space, sampled by time (nanoseconds).
+
+    A trajectory (K >= 2 knots) is interpolated linearly,
+
+    .. math::
+
+        q_c(t) = q_i + \\frac{t - t_i}{t_{i+1} - t_i} (q_{i+1} - q_i), \\quad
+        \\dot q_c(t) = \\frac{q_{i+1} - q_i}{t_{i+1} - t_i}, \\quad t_i \\le t < t_{i+1}
+
+    before its first knot it is the first knot, after its last one it holds the last one at rest.
+
+    A setpoint (K = 1) is a position, or a state (position :math:`q_0`, velocity :math:`v_0`,
+    acceleration :math:`a_0` at :math:`t_0`) that holds for a while :math:`T` (the period of a
+    stream of setpoints): for :math:`0 \\le \\tau = t - t_0 \\le T`
+
+    .. math::
+
+        q_c = q_0 + v_0 \\tau + \\tfrac12 a_0 \\tau^2, \\quad \\dot q_c = v_0 + a_0 \\tau,
+        \\quad \\ddot q_c = a_0
+
+    and after :math:`T` it holds where that led, at rest: a stream that stops leaves no stale
+    velocity behind.
+
+    Parameters
+    ----------
+    knots_ns : array_like
+        (K,) strictly increasing times, ns (any clock: the one :meth:`sample` is given).
+    positions : array_like
+        (K, n) joint positions, rad.
+    """
+
+    def __init__(self, knots_ns: Sequence[int], positions: np.ndarray) -> None:
+        self.knots_ns = np.asarray(knots_ns, dtype=np.int64)
+        self.positions = np.array(positions, dtype=float)
+        if self.positions.ndim != 2 or self.positions.shape[0] != self.knots_ns.shape[0]:
+            raise ValueError("positions: expected one row of joint positions per knot")
+        if self.knots_ns.shape[0] > 1 and np.any(np.diff(self.knots_ns) <= 0):
+            raise ValueError("knots_ns: must be strictly increasing")
+        n = self.positions.shape[1]
+        self._zero = np.zeros(n)
+        self._velocity = self._zero
+        self._acceleration = self._zero
+        self._hold_s = 0.0
+        if len(self.knots_ns) > 1:
+            durations = np.diff(self.knots_ns).astype(float) * 1e-9
+            self._slopes = np.diff(self.positions, axis=0) / durations[:, None]
+
+    @classmethod
+    def setpoint(
+        cls,
+        position: np.ndarray,
+        velocity: np.ndarray | None = None,
+        acceleration: np.ndarray | None = None,
+        start_ns: int = 0,
+        hold_s: float = 0.0,
+    ) -> JointCommand:
+        """A position, or a state (position, velocity, acceleration at ``start_ns``) that is
+        followed for ``hold_s`` seconds (see the class docstring)."""
+        command = cls([start_ns], np.asarray(position, dtype=float)[None, :])
+        if velocity is not None and hold_s > 0.0:
+            command._velocity = np.array(velocity, dtype=float)
+            if acceleration is not None:
+                command._acceleration = np.array(acceleration, dtype=float)
+            command._hold_s = float(hold_s)
+        return command
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """A setpoint's velocity at its start (zero for a position or a trajectory)."""
+        return self._velocity
+
+    @property
+    def start_ns(self) -> int:
+        """Time of the first knot, ns."""
+        return int(self.knots_ns[0])
+
+    @property
+    def end_ns(self) -> int:
+        """Time of the last knot, ns."""
+        return int(self.knots_ns[-1])
+
+    def sample(self, t_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The commanded position, velocity and acceleration (n,) at time ``t_ns``."""
+        knots = self.knots_ns
+        if len(knots) == 1:
+            if self._hold_s == 0.0:
+                return self.positions[0], self._zero, self._zero
+            elapsed = (t_ns - int(knots[0])) * 1e-9
+            tau = min(max(elapsed, 0.0), self._hold_s)
+            v0, a0 = self._velocity, self._acceleration
+            position = self.positions[0] + tau * v0 + (0.5 * tau * tau) * a0
+            if elapsed > self._hold_s:  # lapsed (at exactly T the next setpoint is due)
+                return position, self._zero, self._zero
+            return position, v0 + tau * a0, a0
+        if t_ns >= knots[-1]:
+            return self.positions[-1], self._zero, self._zero
+        if t_ns < knots[0]:
+            return self.positions[0], self._zero, self._zero
+        i = int(np.searchsorted(knots, t_ns, side="right")) - 1
+        fraction = (t_ns - int(knots[i])) / float(int(knots[i + 1]) - int(knots[i]))
+        return (
+            self.positions[i] + fraction * (self.positions[i + 1] - self.positions[i]),
+            self._slopes[i],
+            self._zero,
+        )
+
+
+def parse_joint_command(
+    joint_names: Sequence[str],
+    names: Sequence[str],
+    points: Sequence[tuple[Sequence[float], Sequence[float], float]],
+    lower: np.ndarray,
+    upper: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Check a joint trajectory command and order it as ``joint_names``.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+        The robot's joints, in its order.
+    names : sequence of str
+        The command's joint names (any order, each robot joint exactly once).
+    points : sequence of (positions, velocities, time_from_start_s)
+        ``positions`` one per name (rad), ``velocities`` empty or one per name (rad/s),
+        ``time_from_start_s`` >= 0, strictly increasing over the points (s).
+    lower, upper : numpy.ndarray
+        Joint position limits in ``joint_names`` order, rad.
+
+    Returns
+    -------
+    times_s : numpy.ndarray
+        (K,) the points' times from start, s.
+    positions : numpy.ndarray
+        (K, n) in ``joint_names`` order, rad.
+    velocity : numpy.ndarray or None
+        (n,) the velocities of a single point, if it has them.
+
+    Raises
+    ------
+    InputError
+        Unknown, missing or repeated joint names; no points; a point with the wrong number of
+        values, a NaN or an infinity, a position outside the limits, or times that go back.
+    """
+    names = [str(name) for name in names]
+    index = {name: i for i, name in enumerate(joint_names)}
+    unknown = [name for name in names if name not in index]
+    if unknown:
+        raise InputError(f"joint_names: unknown joints {unknown} (expected {list(joint_names)})")
+    missing = [name for name in joint_names if name not in names]
+    if missing:
+        raise InputError(f"joint_names: missing joints {missing}")
+    if len(names) != len(joint_names):
+        raise InputError(f"joint_names: repeated joints in {names}")
+    if not points:
+        raise InputError("points: no point")
+    order = [names.index(name) for name in joint_names]
+    n = len(joint_names)
+    times = np.empty(len(points))
+    positions = np.empty((len(points), n))
+    velocity = None
+    for k, (point_positions, point_velocities, time_s) in enumerate(points):
+        if len(point_positions) != n:
+            raise InputError(f"points[{k}]: {len(point_positions)} positions for {n} joints")
+        values = np.asarray(point_positions, dtype=float)[order]
+        if not np.all(np.isfinite(values)):
+            raise InputError(f"points[{k}]: positions must be finite, got {values}")
+        outside = (values < lower) | (values > upper)
+        if outside.any():
+            bad = [joint_names[i] for i in np.flatnonzero(outside)]
+            raise InputError(f"points[{k}]: positions outside the joint limits for {bad}")
+        if len(point_velocities) not in (0, n):
+            raise InputError(f"points[{k}]: {len(point_velocities)} velocities for {n} joints")
+        if len(point_velocities):
+            point_velocity = np.asarray(point_velocities, dtype=float)[order]
+            if not np.all(np.isfinite(point_velocity)):
+                raise InputError(f"points[{k}]: velocities must be finite")
+            if len(points) == 1:
+                velocity = point_velocity
+        if not (math.isfinite(time_s) and time_s >= 0.0):
+            raise InputError(f"points[{k}]: time_from_start must be finite and >= 0")
+        if k and time_s <= times[k - 1]:
+            raise InputError(f"points[{k}]: time_from_start must increase from point to point")
+        times[k] = time_s
+        positions[k] = values
+    return times, positions, velocity
+
+
+class JointDynamics:
+    """The measured joints following the command: second order, within the arm's limits.
+
+    Per joint, with :math:`e = q_c - q`, the second-order system of bandwidth :math:`\\omega` and
+    damping ratio :math:`\\zeta` written as a velocity loop around a position loop,
+
+    .. math::
+
+        \\ddot q = \\mathrm{sat}_{a}\\big(\\ddot q_c + 2\\zeta\\omega\\,(v_d - \\dot q)\\big),
+        \\quad v_d = \\mathrm{sat}_{v}\\big(\\dot q_c + s(e)\\big), \\quad
+        s(e) = \\begin{cases}
+            \\frac{\\omega}{2\\zeta} e & |e| \\le e_1 \\\\
+            \\mathrm{sign}(e) \\sqrt{2 a_b (|e| - e_1 / 2)} & |e| > e_1
+        \\end{cases}
+
+    with :math:`e_1 = a_b (2\\zeta/\\omega)^2` and the braking acceleration :math:`a_b` half the
+    acceleration limit. For small errors this is exactly
+    :math:`\\ddot q = \\ddot q_c + \\omega^2 e + 2\\zeta\\omega(\\dot q_c - \\dot q)` (the command's
+    velocity and acceleration fed forward: a feasible command is followed without lag); for
+    large ones the square-root law lets the joint brake within its acceleration limit instead of
+    overshooting, as the interpolator of a real position controller does. Positions stay within
+    the limits (a joint reaching one stops there). Integrated by semi-implicit Euler in sub-steps
+    of :math:`\\omega h \\le 0.05`.
+
+    Parameters
+    ----------
+    q0 : array_like
+        Initial positions (n,), rad (at rest).
+    lower, upper, velocity_limit, acceleration_limit : array_like
+        (n,) limits, rad, rad/s, rad/s².
+    cycle_s : float
+        The cycle (s) that :meth:`step` integrates.
+    bandwidth_hz : float
+        :math:`\\omega / 2\\pi`, Hz.
+    damping_ratio : float
+        :math:`\\zeta`.
+
+    Raises
+    ------
+    ValueError
+        Non-positive cycle, bandwidth or damping; q0 outside the limits.
+    """
+
+    def __init__(
+        self,
+        q0: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        velocity_limit: np.ndarray,
+        acceleration_limit: np.ndarray,
+        cycle_s: float,
+        bandwidth_hz: float = 10.0,
+        damping_ratio: float = 1.0,
+    ) -> None:
+        if not (math.isfinite(cycle_s) and cycle_s > 0):
+            raise ValueError(f"cycle_s: must be > 0, got {cycle_s}")
+        self.lower = np.array(lower, dtype=float)
+        self.upper = np.array(upper, dtype=float)
+        self.velocity_limit = np.array(velocity_limit, dtype=float)
+        self.acceleration_limit = np.array(acceleration_limit, dtype=float)
+        self._braking = 0.5 * self.acceleration_limit
+        self.cycle_s = float(cycle_s)
+        q0 = np.array(q0, dtype=float)
+        if q0.shape != self.lower.shape or not np.all((q0 >= self.lower) & (q0 <= self.upper)):
+            raise ValueError(f"q0: expected {self.lower.shape[0]} positions within the limits")
+        self.q = q0
+        self.v = np.zeros_like(q0)
+        self.a = np.zeros_like(q0)
+        self._zero = np.zeros_like(q0)
+        self.set_response(bandwidth_hz, damping_ratio)
+
+    def set_response(self, bandwidth_hz: float, damping_ratio: float) -> None:
+        """Change :math:`\\omega / 2\\pi` (Hz) and :math:`\\zeta` (ValueError if not > 0)."""
+        if not (math.isfinite(bandwidth_hz) and bandwidth_hz > 0):
+            raise ValueError(f"bandwidth_hz: must be > 0, got {bandwidth_hz}")
+        if not (math.isfinite(damping_ratio) and damping_ratio > 0):
+            raise ValueError(f"damping_ratio: must be > 0, got {damping_ratio}")
+        omega = 2.0 * math.pi * bandwidth_hz
+        self.bandwidth_hz = float(bandwidth_hz)
+        self.damping_ratio = float(damping_ratio)
+        self._velocity_gain = 2.0 * damping_ratio * omega
+        self._position_gain = omega / (2.0 * damping_ratio)
+        self._linear_error = self._braking / self._position_gain**2
+        self._substeps = max(1, math.ceil(omega * self.cycle_s / _MAX_OMEGA_STEP))
+        self._h = self.cycle_s / self._substeps
+
+    def _velocity_demand(self, error: np.ndarray) -> np.ndarray:
+        magnitude = np.abs(error)
+        far = np.sqrt(2.0 * self._braking * np.maximum(magnitude - 0.5 * self._linear_error, 0.0))
+        return np.where(
+            magnitude <= self._linear_error, self._position_gain * error, np.sign(error) * far
+        )
+
+    def step(
+        self, q_command: np.ndarray, v_command: np.ndarray, a_command: np.ndarray | None = None
+    ) -> None:
+        """Integrate one cycle toward a constant command: ``q_command`` (n,), with the
+        feed-forward velocity ``v_command`` and acceleration ``a_command`` (n,)."""
+        a_command = self._zero if a_command is None else a_command
+        v_start = self.v
+        for _ in range(self._substeps):
+            self._substep(q_command, v_command, a_command)
+        self.a = (self.v - v_start) / self.cycle_s
+
+    def follow(self, command: JointCommand, start_ns: int) -> None:
+        """Integrate the cycle that starts at ``start_ns``, sampling ``command`` at the start of
+        every sub-step (the semi-implicit Euler step then has no lag on a feasible command)."""
+        v_start = self.v
+        h_ns = self.cycle_s * 1e9 / self._substeps
+        for i in range(self._substeps):
+            self._substep(*command.sample(start_ns + round(i * h_ns)))
+        self.a = (self.v - v_start) / self.cycle_s
+
+    def _substep(self, q_command: np.ndarray, v_command: np.ndarray, a_command: np.ndarray) -> None:
+        q, v, h = self.q, self.v, self._h
+        v_limit, a_limit = self.velocity_limit, self.acceleration_limit
+        demand = np.clip(v_command + self._velocity_demand(q_command - q), -v_limit, v_limit)
+        acceleration = np.clip(a_command + self._velocity_gain * (demand - v), -a_limit, a_limit)
+        v = np.clip(v + h * acceleration, -v_limit, v_limit)
+        q = q + h * v
+        low, high = q < self.lower, q > self.upper
+        if low.any() or high.any():
+            q = np.clip(q, self.lower, self.upper)
+            v = np.where(low | high, 0.0, v)
+        self.q, self.v = q, v
+
+    def reset(self, q: np.ndarray) -> None:
+        """Put the arm at rest at ``q`` (within the limits)."""
+        self.q = np.clip(np.array(q, dtype=float), self.lower, self.upper)
+        self.v = np.zeros_like(self.q)
+        self.a = np.zeros_like(self.q)

@@ -1,0 +1,323 @@
+"""``lwr_driver``: a mock KUKA LWR 4+ in FRI joint position mode (CONTRACTS.md section 3).
+
+Subscribes ``lwr/joint_trajectory`` (``trajectory_msgs/JointTrajectory``, the LWR joint names in
+any order) and publishes, once per cycle, ``joint_states`` (``sensor_msgs/JointState``: name,
+position, velocity; stamped with the time of the state on the node clock) and ``lwr/ee_pose``
+(``geometry_msgs/PoseStamped`` in ``frame_id``: the tool pose, forward kinematics of the same
+joint state).
+
+Commands. A single point is a setpoint. With ``velocities`` it is a state followed for its
+``time_from_start`` (at least one cycle), moving at that velocity with the acceleration of the
+stream (from the previous setpoint), then held: a stream that stops leaves no stale velocity
+(:class:`dmp_handover.kinematics.mock_lwr.JointCommand`). Several points are a trajectory,
+interpolated linearly by their ``time_from_start`` from ``header.stamp`` (zero stamp: from
+receipt) and starting from the command in force at receipt.
+A command with unknown, missing or repeated joint names, a NaN or infinity, a position outside
+the joint limits, mismatched lengths or times that go back is refused with a throttled error
+log: the arm keeps its last valid command. Nothing in a message can raise or move the arm.
+
+Motion. A fixed cycle (``cycle_period``): every cycle the joints follow the command through the
+second-order response of :class:`dmp_handover.kinematics.mock_lwr.JointDynamics` (bandwidth,
+damping ratio) within the position, velocity and acceleration limits of the LWR 4+ (the
+acceleration limit ``acceleration_scale`` times the conservative planning one). On each
+timer callback the node integrates as many whole cycles as the node clock advanced since the
+last one (so that a coarse ``/clock`` under ``use_sim_time`` integrates correctly) and publishes
+once. Time going back resets the time base without integrating (and the arm holds its command,
+whose times belonged to the old time line); a jump forward of more than ``max_catch_up_s``
+integrates that much and skips the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from dmp_handover.errors import InputError
+from dmp_handover.kinematics import BASE_FRAME, READY_POSTURE, LwrKinematics
+from dmp_handover.kinematics.lwr import DEFAULT_TOOL_OFFSET_M
+from dmp_handover.kinematics.mock_lwr import JointCommand, JointDynamics, parse_joint_command
+from dmp_handover.nodes._runtime import ParameterSpec, declare_parameters, run_node
+
+NODE_NAME = "lwr_driver"
+
+PARAMETERS = (
+    ParameterSpec(
+        "cycle_period",
+        0.001,
+        "control cycle, s (FRI: 1 ms); the node integrates and publishes at this period",
+        low=0.001,
+        high=0.1,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "bandwidth_hz",
+        10.0,
+        "bandwidth of the joints' second-order response to the command, Hz",
+        low=0.1,
+        high=100.0,
+    ),
+    ParameterSpec(
+        "damping_ratio", 1.0, "damping ratio of that response (1: critical)", low=0.1, high=5.0
+    ),
+    ParameterSpec(
+        "acceleration_scale",
+        2.0,
+        "joint acceleration limit of the simulated arm, as a multiple of the conservative "
+        "planning limit LwrKinematics.acceleration_limit (speed limit / 0.25 s): the reserve "
+        "that lets the position loop catch up while the command itself accelerates at that limit",
+        low=1.0,
+        high=10.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "velocity_feedforward",
+        True,
+        "follow the command's velocity and acceleration too (trajectory slopes, a setpoint's "
+        "velocities): no lag on a ramp; false: the position alone, a ramp at v lags by "
+        "2 damping_ratio v / (2 pi bandwidth_hz)",
+    ),
+    ParameterSpec(
+        "initial_posture",
+        [float(v) for v in READY_POSTURE],
+        "joint positions at start, rad, LWR joint order (default: the ready posture)",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "tool_offset",
+        [0.0, 0.0, DEFAULT_TOOL_OFFSET_M],
+        "tool (the hand) position in the flange frame, m; lwr/ee_pose is this point",
+        read_only=True,
+    ),
+    ParameterSpec("frame_id", BASE_FRAME, "frame of lwr/ee_pose (the robot base)"),
+    ParameterSpec(
+        "max_catch_up_s",
+        1.0,
+        "most simulated time integrated in one callback, s; a larger clock jump is skipped",
+        low=0.001,
+        high=60.0,
+    ),
+)
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class LwrDriver(Node):
+    """Node ``lwr_driver`` (see the module docstring).
+
+    Attributes
+    ----------
+    kinematics : LwrKinematics
+        The model used for ``lwr/ee_pose`` (and the limits).
+    dynamics : JointDynamics
+        The simulated joints (``dynamics.q``, ``dynamics.v``).
+    accepted_commands, rejected_commands : int
+        Counts of ``lwr/joint_trajectory`` messages taken and refused.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("node_name", NODE_NAME)
+        super().__init__(**kwargs)
+        values = declare_parameters(self, PARAMETERS)
+        tool_offset = list(values["tool_offset"])
+        if len(tool_offset) != 3 or not all(math.isfinite(v) for v in tool_offset):
+            raise ValueError(f"tool_offset: expected 3 finite numbers, got {tool_offset}")
+        self.kinematics = LwrKinematics(tool_offset=tool_offset)
+        q0 = np.array(values["initial_posture"], dtype=float)
+        if q0.shape != (7,) or not np.all(np.isfinite(q0)) or not self.kinematics.within_limits(q0):
+            raise ValueError(
+                f"initial_posture: expected 7 finite joint positions within the limits, got {q0}"
+            )
+        k = self.kinematics
+        self._cycle_ns = round(float(values["cycle_period"]) * 1e9)
+        self.dynamics = JointDynamics(
+            q0,
+            k.lower,
+            k.upper,
+            k.velocity_limit,
+            k.acceleration_limit * float(values["acceleration_scale"]),
+            self._cycle_ns * 1e-9,
+            values["bandwidth_hz"],
+            values["damping_ratio"],
+        )
+        self._feedforward = bool(values["velocity_feedforward"])
+        self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
+        self._command = JointCommand.setpoint(q0)
+        self._time_ns: int | None = None  # the time of self.dynamics' state
+        self._no_velocity = np.zeros(7)
+        self.accepted_commands = 0
+        self.rejected_commands = 0
+
+        self._joint_state = JointState()
+        self._joint_state.name = list(k.joint_names)
+        self._pose = PoseStamped()
+        self._pose.header.frame_id = str(values["frame_id"])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.joint_state_publisher = self.create_publisher(JointState, "joint_states", 10)
+        self.pose_publisher = self.create_publisher(PoseStamped, "lwr/ee_pose", 10)
+        self.subscription = self.create_subscription(
+            JointTrajectory, "lwr/joint_trajectory", self._on_trajectory, 10
+        )
+        self.timer = self.create_timer(self._cycle_ns * 1e-9, self._on_cycle)
+        self.get_logger().info(
+            f"mock LWR 4+: {1e9 / self._cycle_ns:.0f} Hz, {values['bandwidth_hz']} Hz response, "
+            f"commands on {self.subscription.topic_name}"
+        )
+
+    # -- parameters ------------------------------------------------------------------------------
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        values = {p.name: p.value for p in parameters}
+        try:
+            if "frame_id" in values and not str(values["frame_id"]).strip("/"):
+                raise ValueError("frame_id: must not be empty")
+            if "bandwidth_hz" in values or "damping_ratio" in values:
+                self.dynamics.set_response(
+                    float(values.get("bandwidth_hz", self.dynamics.bandwidth_hz)),
+                    float(values.get("damping_ratio", self.dynamics.damping_ratio)),
+                )
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if "velocity_feedforward" in values:
+            self._feedforward = bool(values["velocity_feedforward"])
+        if "max_catch_up_s" in values:
+            self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
+        if "frame_id" in values:
+            self._pose.header.frame_id = str(values["frame_id"])
+        return SetParametersResult(successful=True)
+
+    # -- commands --------------------------------------------------------------------------------
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            points = [
+                (
+                    p.positions,
+                    p.velocities,
+                    p.time_from_start.sec + p.time_from_start.nanosec * 1e-9,
+                )
+                for p in msg.points
+            ]
+            times_s, positions, velocity = parse_joint_command(
+                self.kinematics.joint_names,
+                msg.joint_names,
+                points,
+                self.kinematics.lower,
+                self.kinematics.upper,
+            )
+            now_ns = self.get_clock().now().nanoseconds
+            start_ns = _stamp_ns(msg.header.stamp) or now_ns
+            if len(times_s) == 1:
+                command = self._setpoint(positions[0], velocity, start_ns, times_s[0])
+            else:
+                knots = start_ns + np.round(times_s * 1e9).astype(np.int64)
+                q_now = self._command.sample(now_ns)[0]
+                if knots[0] > now_ns:  # from the command in force toward the first point
+                    knots = np.concatenate(([now_ns], knots))
+                    positions = np.vstack((q_now, positions))
+                command = JointCommand(knots, positions)
+        except (InputError, ValueError, TypeError, OverflowError) as exc:
+            self.rejected_commands += 1
+            self.get_logger().error(
+                f"lwr/joint_trajectory refused, holding the last command: {exc}",
+                throttle_duration_sec=1.0,
+            )
+            return
+        self._command = command
+        self.accepted_commands += 1
+
+    def _setpoint(
+        self, position: np.ndarray, velocity: np.ndarray | None, start_ns: int, period_s: float
+    ) -> JointCommand:
+        """A setpoint; with velocities, a state followed for its time_from_start (at least a
+        cycle), its acceleration estimated from the previous setpoint of the stream."""
+        if velocity is None:
+            return JointCommand.setpoint(position)
+        hold_s = max(period_s, self._cycle_ns * 1e-9)
+        acceleration = None
+        previous = self._command
+        gap_s = (start_ns - previous.start_ns) * 1e-9
+        if len(previous.knots_ns) == 1 and 0.0 < gap_s <= 4.0 * hold_s:
+            acceleration = np.clip(
+                (velocity - previous.velocity) / gap_s,
+                -self.dynamics.acceleration_limit,
+                self.dynamics.acceleration_limit,
+            )
+        return JointCommand.setpoint(position, velocity, acceleration, start_ns, hold_s)
+
+    # -- the cycle -------------------------------------------------------------------------------
+    def _on_cycle(self) -> None:
+        if not self.context.ok():  # shutting down (SIGINT)
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns == 0:  # use_sim_time and no /clock yet: no time, no motion
+            return
+        if self._time_ns is None or now_ns < self._time_ns:
+            if self._time_ns is not None:
+                # The command's times belong to the old time line: hold where it was.
+                self._command = JointCommand.setpoint(self._command.sample(self._time_ns)[0])
+                self.get_logger().info(
+                    "clock went back: time base reset, holding the command",
+                    throttle_duration_sec=1.0,
+                )
+            self._time_ns = now_ns
+            self._publish()
+            return
+        cycles = (now_ns - self._time_ns) // self._cycle_ns
+        if cycles <= 0:
+            return
+        limit = max(1, self._max_catch_up_ns // self._cycle_ns)
+        skipped = cycles > limit
+        for _ in range(min(cycles, limit)):
+            if self._feedforward:
+                self.dynamics.follow(self._command, self._time_ns)
+            else:
+                self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
+            self._time_ns += self._cycle_ns
+        if skipped:
+            self.get_logger().warning(
+                f"clock jumped {(now_ns - self._time_ns) * 1e-9:.3f} s ahead: skipped",
+                throttle_duration_sec=1.0,
+            )
+            self._time_ns = now_ns
+        self._publish()
+
+    def _publish(self) -> None:
+        try:
+            self._publish_state()
+        except RuntimeError:  # rclpy's RCLError: SIGINT shut the context down mid-callback
+            if self.context.ok():
+                raise
+
+    def _publish_state(self) -> None:
+        stamp = self._joint_state.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self._time_ns, 1_000_000_000)
+        self._joint_state.position = self.dynamics.q.tolist()
+        self._joint_state.velocity = self.dynamics.v.tolist()
+        self.joint_state_publisher.publish(self._joint_state)
+        T = self.kinematics.forward(self.dynamics.q)
+        quaternion = pin.Quaternion(T[:3, :3])
+        header = self._pose.header
+        header.stamp.sec, header.stamp.nanosec = stamp.sec, stamp.nanosec
+        position, orientation = self._pose.pose.position, self._pose.pose.orientation
+        position.x, position.y, position.z = float(T[0, 3]), float(T[1, 3]), float(T[2, 3])
+        orientation.x, orientation.y = float(quaternion.x), float(quaternion.y)
+        orientation.z, orientation.w = float(quaternion.z), float(quaternion.w)
+        self.pose_publisher.publish(self._pose)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run ``lwr_driver`` alone (``ros2 run dmp_handover lwr_driver``)."""
+    return run_node(LwrDriver, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
