@@ -35,11 +35,12 @@ def test_rk4_is_fourth_order_and_accurate_at_control_rates(formulation, K):
     fine = np.arange(2001) * 0.001  # one reference on the finest grid, subsampled below
     reference = reference_solution(dmp, goal, fine)
     errors = {}
-    for h, every in ((0.01, 10), (0.005, 5), (0.001, 1)):
+    for h, every in ((0.01, 10), (0.004, 4), (0.002, 2), (0.001, 1)):
         t_eval = np.arange(0.0, 2.0 + h / 2, h)
         errors[h] = np.max(np.abs(dmp.rollout(t_eval, goal=goal) - reference[::every])) / amplitude
-    # classical RK4: halving h divides the error by ~16 (>= 2^3.5 allows pre-asymptotic slack)
-    assert errors[0.01] / errors[0.005] > 2**3.5
-    # the accuracy stated in dmp_handover.dmp.integrator
+    # classical RK4 (steps of 2 ms and less are single RK4 steps for K <= 1000): halving h
+    # divides the error by ~16 (>= 2^3.5 allows pre-asymptotic slack)
+    assert errors[0.002] / errors[0.001] > 2**3.5
+    # the accuracy stated in dmp_handover.dmp.integrator (10 ms steps are split in substeps)
     assert errors[0.01] < 1e-4
     assert errors[0.001] < 1e-8

@@ -236,14 +236,15 @@ def test_setpoints_follow_the_library_step_through_ik(make_rig, kinematics, dmp_
     palm = kinematics.handover_rotation(toward)[:, 2]  # orientation "palm" (the default)
     envelope = SafetyEnvelope(kinematics, SafetyLimits.from_kinematics(kinematics), PERIOD_S)
     envelope.reset(q0)
-    q = q0
+    q_ik = q0  # the IK is warm-started from its own last solution, not the envelope's output
     for k in range(n_cycles):
         sample_ns = start_ns + k * PERIOD_NS  # the hand sent just before cycle k
         goal = hand(sample_ns)
         velocity = estimator.update(sample_ns * 1e-9, goal)
         x = it.step(PERIOD_S, goal, velocity)
-        ik = kinematics.solve(x, q, palm_normal=palm,
+        ik = kinematics.solve(x, q_ik, palm_normal=palm,
                               max_joint_step=kinematics.velocity_limit * PERIOD_S)  # fmt: skip
+        q_ik = ik.q
         q = envelope.filter(ik.q)
         # Same operations on the same numbers: equal up to rounding.
         np.testing.assert_allclose(rig.cartesian[k], x, atol=1e-9)

@@ -47,7 +47,10 @@ _MAX_CHUNK = 64
 ROW_WIDTH = 12
 
 
-def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D: float) -> Array:
+def rk4_maps(
+    coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D: float,
+    stiffness: float = 1.0, resolution: float = math.inf,
+) -> Array:
     r"""Affine RK4 maps of the steps :math:`[t_k, t_k + h_k]`.
 
     For :math:`\dot\xi = A(t)\xi` with :math:`\xi = (x, v, u)` and :math:`u` constant,
@@ -57,6 +60,10 @@ def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D:
     :math:`P = I + \tfrac{h}{6}(K_1 + 2K_2 + 2K_3 + K_4)`. Only the two state rows of
     :math:`A` are non-zero, so each product is two rows, computed elementwise.
 
+    A step longer than :func:`max_substep` (RK4 leaves its stability region for
+    :math:`h |\lambda| > 2.78`) is split into equal substeps whose maps are composed, so a coarse
+    ``dt`` or a sparsely sampled ``t_eval`` stays stable and accurate.
+
     Parameters
     ----------
     coefficients_at : callable
@@ -65,6 +72,12 @@ def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D:
         Start and length of each step (s).
     tau, D : float
         Temporal scaling and damping.
+    stiffness : float
+        The largest stiffness :math:`\beta` of the system over the steps (K for every
+        formulation here; the decoupled DMP blends 1 and K): it sets the substep length.
+    resolution : float
+        Longest substep (s) that resolves the coefficients' variation in time (the basis
+        functions' spacing, the weighting's sigma); see :meth:`DMP.time_resolution`.
 
     Returns
     -------
@@ -73,6 +86,62 @@ def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D:
         acting on :math:`(x, v, g, \dot g, x_0, 1)`, with :math:`\dot g` in units of x per
         second (the :math:`\tau` of eq 11's time-scaled velocity is folded in).
     """
+    h = np.asarray(h, dtype=float)
+    t = np.asarray(t, dtype=float)
+    longest = min(max_substep(max(stiffness, 1.0), tau, D), resolution)
+    ratio = np.ceil(h / longest)
+    most = float(np.max(ratio, initial=1.0))
+    if not most <= MAX_SUBSTEPS:
+        raise ValueError(
+            f"a step of {float(np.max(h)):.3g} s needs {most:.3g} RK4 substeps for this DMP "
+            f"(at most {MAX_SUBSTEPS}); use shorter steps"
+        )
+    counts = ratio.astype(np.int64)
+    substeps = int(most)
+    if substeps <= 1:
+        r0, r1 = _rk4_rows(coefficients_at, t, h, tau, D)
+    else:
+        counts = np.maximum(counts, 1)
+        sub_h = h / counts
+        r0 = r1 = None
+        for j in range(substeps):
+            # substep j of every step (zero length, an identity map, past a step's count)
+            length = np.where(j < counts, sub_h, 0.0)
+            q0, q1 = _rk4_rows(coefficients_at, t + j * sub_h, length, tau, D)
+            if r0 is None:
+                r0, r1 = q0, q1
+            else:  # compose: [q0; q1] applied after [r0; r1] (inputs unchanged)
+                n0 = q0[..., :1] * r0 + q0[..., 1:2] * r1
+                n1 = q1[..., :1] * r0 + q1[..., 1:2] * r1
+                n0[..., 2:] += q0[..., 2:]
+                n1[..., 2:] += q1[..., 2:]
+                r0, r1 = n0, n1
+    r0[..., 3] *= tau  # goal velocity column: tau * dg/dt enters eq 11
+    r1[..., 3] *= tau
+    return np.concatenate([r0[..., :2], r1[..., :2], r0[..., 2:], r1[..., 2:]], axis=-1)
+
+
+#: Largest |lambda| h per RK4 substep: well inside RK4's stability limit (2.78), and accurate
+#: (an undamped oscillator loses ~(h w)^5 / 120 of phase per step: 1e-5 at 0.25).
+MAX_STEP_EIGENVALUE = 0.25
+#: A step needing more substeps than this is refused (ValueError), not computed.
+MAX_SUBSTEPS = 10_000
+
+
+def max_substep(beta_max: float, tau: float, D: float) -> float:
+    r"""Longest RK4 substep (s) for stiffness ``beta_max`` and damping ``D``.
+
+    The eigenvalues of :math:`M` solve :math:`\tau^2\lambda^2 + D\tau\lambda + \beta = 0`, so
+    :math:`|\lambda| \le (D + \sqrt{D^2 + 4\beta}) / (2\tau)`.
+    """
+    spectral_radius = (D + math.sqrt(D * D + 4.0 * beta_max)) / (2.0 * tau)
+    return MAX_STEP_EIGENVALUE / spectral_radius
+
+
+def _rk4_rows(
+    coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D: float
+) -> tuple[Array, Array]:
+    """The two state rows (x, v) of single RK4 steps, columns (x, v, g, tau dg/dt, x0, 1)."""
     n = len(t)
     # step k ends where step k + 1 starts (to round-off): then 2n + 1 evaluation times
     scale = 1e-12 * (1.0 + abs(float(t[-1])))
@@ -107,9 +176,7 @@ def rk4_maps(coefficients_at: CoefficientsAt, t: Array, h: Array, tau: float, D:
     r1 = sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
     r0[..., 0] += 1.0
     r1[..., 1] += 1.0
-    r0[..., 3] *= tau  # goal velocity column: tau * dg/dt enters eq 11
-    r1[..., 3] *= tau
-    return np.concatenate([r0[..., :2], r1[..., :2], r0[..., 2:], r1[..., 2:]], axis=-1)
+    return r0, r1
 
 
 def backward_difference(t: Array, goal: Array) -> Array:
@@ -179,7 +246,8 @@ class DMPIntegrator:
     def __init__(
         self, coefficients_at: CoefficientsAt, weighting_at: Callable[[float], Array],
         phase_at: Callable[[float], float], tau: float, D: float, x0: Array, goal: Array,
-        table_for: Callable[[float], Array | None] | None = None,
+        table_for: Callable[[float], Array | None] | None = None, stiffness: float = 1.0,
+        resolution: float = math.inf,
     ) -> None:
         self._coefficients_at = coefficients_at
         self._weighting_at = weighting_at
@@ -187,6 +255,8 @@ class DMPIntegrator:
         self._table_for = table_for
         self._tau = tau
         self._D = D
+        self._stiffness = stiffness
+        self._resolution = resolution
         self._x0 = np.array(x0, dtype=float).tolist()
         self._n_dims = len(self._x0)
         self._xs = list(self._x0)
@@ -253,7 +323,8 @@ class DMPIntegrator:
             size = min(_MAX_CHUNK, max(1, 2 * len(self._chunk)))
             t = self._time_base + (start + np.arange(size)) * dt
             self._chunk = rk4_maps(
-                self._coefficients_at, t, np.full(size, dt), self._tau, self._D
+                self._coefficients_at, t, np.full(size, dt), self._tau, self._D,
+                self._stiffness, self._resolution,
             ).tolist()
         self._chunk_start = start
         return self._chunk[0]
@@ -306,14 +377,20 @@ class DMPIntegrator:
             row = self._chunk[index]
         else:
             row = self._next_row(dt)
-        xs = self._xs
-        vs = self._vs
+        xs = self._xs[:]
+        vs = self._vs[:]
         x0 = self._x0
         for j, (p00, p01, p10, p11, qg0, qd0, qx0, c0, qg1, qd1, qx1, c1) in enumerate(row):
             x = xs[j]
             v = vs[j]
             xs[j] = p00 * x + p01 * v + qg0 * g[j] + qd0 * gd[j] + qx0 * x0[j] + c0
             vs[j] = p10 * x + p11 * v + qg1 * g[j] + qd1 * gd[j] + qx1 * x0[j] + c1
+        if not math.isfinite(sum(xs) + sum(vs)):
+            raise ValueError(
+                f"step overflowed (goal {g}, goal_velocity {gd}): inputs too large for floats"
+            )
+        self._xs = xs
+        self._vs = vs
         self._steps += 1
         self._goal = g
         self._last_dt = dt

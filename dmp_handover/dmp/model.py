@@ -23,6 +23,15 @@ Array = NDArray[np.float64]
 FORMULATION_NAMES = tuple(FORMULATIONS)
 #: Time covered by a precomputed step table, in units of tau (see DMP.step_table).
 TABLE_HORIZON_TAU = 4.0
+#: Shortest demonstration accepted (s).
+MIN_TAU_S = 1e-3
+#: Ranges of the parameters: outside them the phase, the basis or the RK4 substeps stop being
+#: representable in double precision (alpha), or the dynamics are not a DMP any more.
+ALPHA_RANGE = (1e-3, 50.0)
+GAIN_MAX = 1e6
+N_BASIS_MAX = 10_000
+#: Most steps in one table (at 1 ms and tau = 2 s, 8000: 2.3 MB for 3 dimensions).
+MAX_TABLE_STEPS = 50_000
 
 
 @dataclass(frozen=True)
@@ -148,6 +157,9 @@ class DMP:
                 "functions"
             )
         tau = float(t_arr[-1] - t_arr[0])
+        if tau < MIN_TAU_S:
+            raise ValueError(f"t: the demonstration lasts {tau:.3g} s, expected at least "
+                             f"{MIN_TAU_S:g} s")
         x0 = y_arr[0].copy()
         goal = y_arr[-1].copy()
         if params["formulation"] == "original":
@@ -165,7 +177,13 @@ class DMP:
             demo_t=t_arr, demo_y=y_arr, one_dimensional=one_dimensional,
             metadata=dict(metadata or {}), **params,
         )
-        return replace(dmp, weights=dmp._fit_weights())
+        weights = dmp._fit_weights()
+        if not np.all(np.isfinite(weights)):
+            raise ValueError(
+                "y: learning gave non-finite forcing weights (values or time scales too extreme "
+                "for double precision)"
+            )
+        return replace(dmp, weights=weights)
 
     def _fit_weights(self) -> Array:
         t_u, x, xd, xdd = demonstration_derivatives(self.demo_t, self.demo_y)
@@ -293,8 +311,13 @@ class DMP:
             out = start[None, :].copy()
         else:
             h = np.diff(t)
-            rows = rk4_maps(self.coefficients, t[:-1], h, self.tau, self.D)
+            rows = rk4_maps(
+                self.coefficients, t[:-1], h, self.tau, self.D, self.K, self.time_resolution
+            )
             out = integrate(rows, start, goals, velocities)
+            if not np.all(np.isfinite(out)):
+                raise ValueError("rollout overflowed: goal, x0 or goal_velocity too large for "
+                                 "double precision")
         return out[:, 0] if self.one_dimensional else out
 
     def start(self, x0: ArrayLike | None = None, goal: ArrayLike | None = None) -> DMPIntegrator:
@@ -309,14 +332,40 @@ class DMP:
             self.coefficients,
             lambda time: self.goal_attractor_weight(time)[0],
             lambda time: float(phase(time, self.tau, self.alpha)),
-            self.tau, self.D, start, initial_goal, table_for=self.step_table,
+            self.tau, self.D, start, initial_goal, table_for=self._cached_table,
+            stiffness=self.K, resolution=self.time_resolution,
         )
+
+    @property
+    def time_resolution(self) -> float:
+        """Longest integration substep (s) that resolves the coefficients in time.
+
+        Half the time between basis centres, a quarter of the phase's time constant
+        tau / alpha, and for the decoupled DMP half the weighting's sigma (in seconds), but not
+        below tau / 2000: a step coarser than this is split
+        (:func:`rk4_maps`), so the result does not depend on how coarsely the caller samples.
+        """
+        spacing = self.tau / max(self.n_basis - 1, 1)
+        # the basis functions' spacing, and the phase's own time constant tau / alpha
+        resolution = min(0.5 * spacing, 0.25 * self.tau / self.alpha)
+        if self.formulation == "decoupled":
+            resolution = min(resolution, 0.5 * float(np.min(self.sigma)) * self.tau)
+        # a near-step weighting (sigma -> 0) is not resolved by any step: do not chase it
+        return max(resolution, self.tau / 2000.0)
+
+    def _cached_table(self, dt: float) -> Array | None:
+        """The step table at ``dt`` if :meth:`step_table` computed it, else None."""
+        for (period, _), table in self._tables.items():
+            if period == dt:
+                return table
+        return None
 
     def step_table(self, dt: float, horizon: float | None = None) -> Array:
         """Step maps at a fixed period ``dt`` from t = 0, computed once and cached.
 
-        The online integrator uses them at that period, so a control loop pays for the
-        vectorised computation once (call this when configuring the loop), not in a cycle.
+        Call it when configuring a control loop: integrators started afterwards use the table
+        at that period, so a cycle costs a few multiply-adds and never the vectorised
+        computation (without a table, maps are computed in chunks of 64 steps as needed).
 
         Parameters
         ----------
@@ -333,12 +382,23 @@ class DMP:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         span = TABLE_HORIZON_TAU * self.tau if horizon is None else float(horizon)
+        if not (span > 0.0 and math.isfinite(span)):
+            raise ValueError(f"horizon must be positive and finite, got {horizon!r}")
         key = (float(dt), span)
         table = self._tables.get(key)
         if table is None:
             count = max(1, math.ceil(span / dt))
+            if count > MAX_TABLE_STEPS:
+                raise ValueError(
+                    f"dt={dt!r} over {span:.3g} s makes {count} steps; a step table holds at "
+                    f"most {MAX_TABLE_STEPS} (the integrator needs none: it computes maps as "
+                    "it goes)"
+                )
             t = np.arange(count) * dt
-            table = rk4_maps(self.coefficients, t, np.full(count, dt), self.tau, self.D)
+            table = rk4_maps(
+                self.coefficients, t, np.full(count, dt), self.tau, self.D, self.K,
+                self.time_resolution,
+            )
             table.flags.writeable = False
             if len(self._tables) >= 4:  # a few periods at most (a node and a test)
                 self._tables.clear()
@@ -456,6 +516,13 @@ def _positive(name: str, value: Any) -> float:
     return number
 
 
+def _in_range(name: str, value: Any, low: float, high: float) -> float:
+    number = _positive(name, value)
+    if not low <= number <= high:
+        raise ValueError(f"{name} must be in [{low:g}, {high:g}], got {value!r}")
+    return number
+
+
 def _per_dimension(name: str, value: Any, n_dims: int, positive: bool) -> Array:
     try:
         arr = np.asarray(value, dtype=float)
@@ -478,9 +545,14 @@ def _check_parameters(
 ) -> dict[str, Any]:
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation must be one of {FORMULATION_NAMES}, got {formulation!r}")
-    if isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer) or n_basis < 1:
-        raise ValueError(f"n_basis must be a positive integer, got {n_basis!r}")
+    if (
+        isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer)
+        or not 1 <= n_basis <= N_BASIS_MAX
+    ):
+        raise ValueError(f"n_basis must be an integer in [1, {N_BASIS_MAX}], got {n_basis!r}")
     stiffness = _positive("K", K)
+    if stiffness > GAIN_MAX:
+        raise ValueError(f"K must be at most {GAIN_MAX:g}, got {K!r}")
     if D is None:
         damping = 2.0 * math.sqrt(stiffness)
     else:
@@ -488,14 +560,14 @@ def _check_parameters(
             damping = float(D)
         except (TypeError, ValueError):
             raise ValueError(f"D must be a number or None, got {D!r}") from None
-        if not (damping >= 0.0 and math.isfinite(damping)):
-            raise ValueError(f"D must be non-negative and finite, got {D!r}")
+        if not 0.0 <= damping <= GAIN_MAX:
+            raise ValueError(f"D must be in [0, {GAIN_MAX:g}], got {D!r}")
     try:
         velocity_gain = float(kv)
     except (TypeError, ValueError):
         raise ValueError(f"kv must be a number, got {kv!r}") from None
-    if not math.isfinite(velocity_gain):
-        raise ValueError(f"kv must be finite, got {kv!r}")
+    if not abs(velocity_gain) <= GAIN_MAX:
+        raise ValueError(f"kv must be finite, at most {GAIN_MAX:g} in magnitude, got {kv!r}")
     if velocity_gain != 0.0 and formulation != "decoupled":
         raise ValueError(f"kv (eq 11) is used by the decoupled formulation only, got kv={kv!r} "
                          f"with formulation={formulation!r}")
@@ -504,7 +576,7 @@ def _check_parameters(
         "n_basis": int(n_basis),
         "K": stiffness,
         "D": damping,
-        "alpha": _positive("alpha", alpha),
+        "alpha": _in_range("alpha", alpha, *ALPHA_RANGE),
         "mu": _per_dimension("mu", mu, n_dims, positive=False),
         "sigma": _per_dimension("sigma", sigma, n_dims, positive=True),
         "kv": velocity_gain,

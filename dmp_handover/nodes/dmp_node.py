@@ -19,8 +19,14 @@ States
     hand gives a still arm: after the DMP has converged it keeps the goal.
 ``HOLDING``
     The goal went silent for ``goal_timeout_s`` or ``joint_states`` went stale: the envelope
-    decelerates the arm within its limits and the node keeps publishing the held posture until
-    ``dmp/start`` (a new motion from where the arm is) or ``dmp/reset`` (back to ``IDLE``).
+    decelerates the arm within its limits and the node publishes the held posture. Once the
+    arm is at rest and both inputs are fresh again the motion resumes by itself: a new motion
+    toward the hand from the posture held (``dmp/start`` does the same at any time,
+    ``dmp/reset`` goes back to ``IDLE``). While ``joint_states`` are stale nothing is published
+    once the arm is at rest (the driver holds the last setpoint; a driver that restarted is not
+    sent a posture it is not in); when they come back the node first holds the measured
+    posture (re-based: the driver may have restarted elsewhere), so the setpoints continue from
+    where the robot is, without a jump.
 
 Time running backwards (a looping bag) resets the node to ``IDLE``. The DMP gains (formulation,
 K, D, alpha, mu, sigma, kv, dmp_file) can be set at run time when no motion runs: the DMP is
@@ -53,7 +59,7 @@ from dmp_handover.kinematics import LwrKinematics
 from dmp_handover.nodes._runtime import ParameterSpec, declare_parameters, run_node
 from dmp_handover.perception import OnsetDetector
 from dmp_handover.resources import config_file
-from dmp_handover.safety import CONFIG_DESCRIPTIONS, SafetyEnvelope, SafetyLimits
+from dmp_handover.safety import CONFIG_DESCRIPTIONS, EnvelopeStatus, SafetyEnvelope, SafetyLimits
 from dmp_handover.transforms import quaternion_from_matrix
 
 NODE_NAME = "dmp_node"
@@ -68,6 +74,9 @@ DMP_PARAMETERS = ("formulation", "K", "D", "alpha", "mu", "sigma", "kv")
 MOTION_PARAMETERS = (*DMP_PARAMETERS, "dmp_file", "orientation")
 #: A control period longer than this many nominal periods is a late cycle: dt is clamped to it.
 MAX_LATE_PERIODS = 5.0
+#: A cycle whose measured period is within this fraction of the nominal one integrates the
+#: nominal period (timer jitter is not motion time).
+NOMINAL_PERIOD_TOLERANCE = 0.5
 #: Points kept in the ``path`` marker (10 Hz for a minute).
 PATH_MARKER_POINTS = 600
 #: Samples of the ``plan`` marker (a rollout to the current goal over the DMP's duration).
@@ -260,7 +269,10 @@ def resolve_dmp_file(value: str) -> Path:
 
 def load_dmp_file(path: Path) -> DMP:
     """Load a 3-D DMP (ValueError naming the file otherwise)."""
-    dmp = DMP.load(path)
+    try:
+        dmp = DMP.load(path)
+    except UnicodeDecodeError as exc:  # a binary file: the decoder's message names no file
+        raise ValueError(f"dmp_file {path}: not a text (YAML) file ({exc.reason})") from None
     if dmp.n_dims != 3:
         raise ValueError(f"dmp_file {path}: expected a 3-D (x, y, z) DMP, got {dmp.n_dims}-D")
     return dmp
@@ -351,6 +363,7 @@ class DmpNode(Node):
         self._dmp = _relearn(file_dmp, {k: self._params[k] for k in DMP_PARAMETERS})
 
         self._period_s = 1.0 / float(self._params["rate_hz"])
+        self._dmp.step_table(self._period_s)  # the cycle then only applies precomputed maps
         self._frame = str(self._params["base_frame"])
         limits = SafetyLimits.from_dict(
             {key: self._params[f"safety.{key}"] for key in SAFETY_KEYS}, self._kinematics
@@ -370,6 +383,7 @@ class DmpNode(Node):
         self._goal_received_s: float | None = None
         self._q_measured: np.ndarray | None = None
         self._joints_received_s: float | None = None
+        self._joints_lost = False  # joint_states went stale since the envelope last took them
         self._joint_index: list[int] | None = None
         self._joint_names_seen: list[str] | None = None
         self._q_command: np.ndarray | None = None
@@ -448,6 +462,7 @@ class DmpNode(Node):
                 dmp = _relearn(base, {k: new[k] for k in DMP_PARAMETERS})
             except (ValueError, OSError) as exc:
                 return SetParametersResult(successful=False, reason=" ".join(str(exc).split()))
+            dmp.step_table(self._period_s)
             self._dmp, self._dmp_file = dmp, path
             self.get_logger().info(f"DMP now {formulation_label(dmp)} from {path}")
         self._params = new
@@ -547,10 +562,12 @@ class DmpNode(Node):
         return response
 
     def start_motion(self, reason: str) -> tuple[bool, str]:
-        """Start a motion from the measured posture toward the latest hand.
+        """Start a motion from where the arm is toward the latest hand.
 
-        x0 is the forward kinematics of the measured joints (where the tool really is), the goal
-        is the latest hand. Returns ``(started, message)``.
+        x0 is the forward kinematics of the measured joints (where the tool really is), or of
+        the setpoint held when a motion resumes from ``HOLDING`` with the joint feedback kept
+        all along (the setpoints then go on without a jump); the goal is the latest hand.
+        Returns ``(started, message)``.
         """
         now = self._now_s()
         if self.state is State.RUNNING:
@@ -559,11 +576,18 @@ class DmpNode(Node):
             return False, "no fresh joint_states: the robot's posture is unknown"
         if not self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
             return False, "no fresh human/hand: no goal"
-        q = self._q_measured.copy()
+        # From HOLDING with the joint feedback kept all along: on from the setpoint held (or
+        # still braking), the stream goes on without a jump. Otherwise (from IDLE, or after
+        # joint_states were lost) from the measured posture, at rest.
+        resume = self.state is State.HOLDING and not self._joints_lost
+        q = self._q_command.copy() if resume else self._q_measured.copy()
         x0 = self._kinematics.forward(q)[:3, 3]
         self._integrator = self._dmp.start(x0=x0, goal=self._goal)
-        self._envelope.reset(q)
+        if not resume:
+            self._envelope.reset(q)
+            self._joints_lost = False
         self._q_command = q
+        self._q_ik = q.copy()
         # Palm toward the partner: the horizontal direction from the tool to the hand (lwr_base's
         # x axis, which points at the partner, if the hand is right above or below the tool).
         toward = (self._goal - x0) * np.array([1.0, 1.0, 0.0])
@@ -644,22 +668,49 @@ class DmpNode(Node):
             return
         self.rate.record(now_ns * 1e-9, late)
         now = now_ns * 1e-9
+        joints_fresh = self._fresh(
+            self._joints_received_s, self._params["joint_state_timeout_s"], now
+        )
+        self._joints_lost |= not joints_fresh
         if self.state is State.RUNNING:
-            if not self._fresh(self._joints_received_s, self._params["joint_state_timeout_s"], now):
-                self._hold("joint_states stale: stopping the motion")
+            if not joints_fresh:
+                self._hold("joint_states stale: braking to rest, then no setpoint until they "
+                           "return")  # fmt: skip
             elif not self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
                 self._hold(f"human/hand silent for more than {self._params['goal_timeout_s']} s")
+        elif joints_fresh and self._envelope.status == EnvelopeStatus.HOLDING:
+            self._resume_when_ready(now)
         if self.state is State.RUNNING:
+            # a fixed-rate loop integrates its nominal period (the DMP's precomputed maps);
+            # a late cycle integrates the time that really passed (clamped above)
+            if abs(dt - self._period_s) <= NOMINAL_PERIOD_TOLERANCE * self._period_s:
+                dt = self._period_s
             self._setpoint = self._integrator.step(dt, self._goal, self._goal_velocity)
+            # the IK follows the Cartesian setpoint from its own last solution (a continuous
+            # joint path); the envelope then limits that path into the published setpoint
             ik = self._kinematics.solve(
-                self._setpoint, self._q_command,
+                self._setpoint, self._q_ik,
                 max_joint_step=self._kinematics.velocity_limit * dt, **self._orientation_task,
             )  # fmt: skip
+            self._q_ik = ik.q
             q = self._envelope.filter(ik.q)
+        elif not joints_fresh and self._envelope.status == EnvelopeStatus.HOLDING:
+            return  # at rest, robot unknown: the driver holds the last setpoint
         else:
             q = self._envelope.stop()
         self._q_command = np.asarray(q, dtype=float)
         self._publish(now_ns)
+
+    def _resume_when_ready(self, now: float) -> None:
+        """HOLDING, at rest, fresh joint_states: re-base if they were lost, resume if the hand
+        is back."""
+        if self._joints_lost:
+            self._q_command = self._q_measured.copy()
+            self._envelope.reset(self._q_command)
+            self._joints_lost = False
+            self.get_logger().info("joint_states back: holding the measured posture")
+        if self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
+            self.start_motion("resumed: human/hand and joint_states fresh again")
 
     def _publish(self, now_ns: int) -> None:
         stamp = self._trajectory.header.stamp
