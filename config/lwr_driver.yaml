@@ -15,11 +15,11 @@ lwr_driver:
     # Second-order response of each joint to its command (dmp_handover.kinematics.mock_lwr):
     # bandwidth 10 Hz, critically damped: a small step settles to 0.1 % in 9.2 / omega = 0.15 s;
     # large moves are shaped by the LWR's speed limits (110-204 deg/s) and the acceleration
-    # limits (speed limit / 0.25 s) without overshoot.
+    # limits (speed limit / 0.1 s) without overshoot.
     bandwidth_hz: 10.0          # Hz, 0.1-100
     damping_ratio: 1.0          # 0.1-5; 1 = critical damping
     # Joint acceleration limit of the simulated arm as a multiple of the planning limit
-    # (LwrKinematics.acceleration_limit = speed limit / 0.25 s, which dmp_node's safety envelope
+    # (LwrKinematics.acceleration_limit = speed limit / 0.1 s, which dmp_node's safety envelope
     # plans with): the torque reserve of a real arm, so that a lag can be caught up while the
     # command itself accelerates at the planning limit. Read-only.
     acceleration_scale: 2.0

@@ -5,7 +5,7 @@
 # x 0.2..0.7, y -0.4..0.4, z -0.6..-0.1 m.
 #
 # Joint range, speed and acceleration limits come from the robot model
-# (dmp_handover.kinematics.LwrKinematics: KUKA LBR 4+ data sheet; acceleration = speed / 0.25 s)
+# (dmp_handover.kinematics.LwrKinematics: KUKA LBR 4+ data sheet; acceleration = speed / 0.1 s)
 # unless set here as 7 values (lower, upper in rad; velocity in rad/s; acceleration in rad/s^2).
 # ROS parameters are typed: floats need a decimal point.
 dmp_node:
@@ -22,7 +22,7 @@ dmp_node:
       # Cartesian tool speed limit (m/s). ISO/TS 15066 Annex A permits ~1.37 m/s in transient
       # contact with the hand (F = 280 N, k = 75 N/mm, m_hand = 0.6 kg, m_robot = 8.5 kg); use
       # 0.25 (ISO 10218-1 reduced speed) when teaching.
-      max_tool_speed: 1.0
+      max_tool_speed: 1.2
       # Fractions (0, 1] of the robot model's joint speed and acceleration limits.
       velocity_scale: 1.0
       acceleration_scale: 1.0

@@ -41,7 +41,7 @@ z up, x horizontal toward the partner. The arm hangs from a mount whose flange i
 the origin (``kinematics/urdf/lwr4plus.urdf``). Handover targets are typically
 x 0.2..0.7 m, y -0.4..0.4 m, z -0.6..-0.1 m.
 
-The default tool speed limit, 1.0 m/s, is below the speed that ISO/TS 15066:2016 Annex A
+The default tool speed limit, 1.2 m/s, is below the speed that ISO/TS 15066:2016 Annex A
 (power and force limiting, transient contact) permits against the hand:
 :math:`v_{\\max} = F_T / \\sqrt{\\mu k}` with the hand's transient force limit
 F_T = 2 x 140 N, spring constant k = 75 N/mm and effective mass m_H = 0.6 kg, the robot's
@@ -61,7 +61,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import yaml
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
+from ruckig import (
+    InputParameter,
+    OutputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+)
 
 __all__ = [
     "CONFIG_DESCRIPTIONS",
@@ -336,7 +343,7 @@ class SafetyLimits:
         plus the object held in the hand (~0.1 m); still clear of the closest typical
         handover target (0.2, 0, -0.1) by 0.08 m.
     max_tool_speed : float
-        Maximum Cartesian speed of the tool, m/s. Default 1.0 (see the module docstring,
+        Maximum Cartesian speed of the tool, m/s. Default 1.2 (see the module docstring,
         ISO/TS 15066 Annex A).
     joint_margin : float
         Targets are clipped this far inside the joint range, rad (default 0.02).
@@ -362,7 +369,7 @@ class SafetyLimits:
     workspace_max: np.ndarray = (0.95, 0.6, 0.25)  # type: ignore[assignment]
     keep_out_center: np.ndarray = (0.0, 0.0, 0.1)  # type: ignore[assignment]
     keep_out_radius: float = 0.2
-    max_tool_speed: float = 1.0
+    max_tool_speed: float = 1.2
     joint_margin: float = 0.02
     workspace_margin: float = 0.02
     tool_speed_margin: float = 0.05
@@ -734,6 +741,15 @@ class SafetyEnvelope:
         self._status = EnvelopeStatus.HOLDING
         self._last_step = 0.0
 
+    def _ruckig_update(self, inp: InputParameter, out: OutputParameter) -> Result | None:
+        """One ruckig cycle; None where ruckig raises (its Python binding throws on some
+        numerically hard inputs instead of returning an error result): the caller brakes."""
+        try:
+            return self._otg.update(inp, out)
+        except RuckigError:
+            self._ruckig_has_state = False
+            return None
+
     def filter(self, q_target: Any) -> np.ndarray:
         r"""The setpoint for the next control cycle, following ``q_target`` within the limits.
 
@@ -816,11 +832,11 @@ class SafetyEnvelope:
             inp.current_acceleration = self._ddq
         inp.target_position = target
         inp.target_velocity = target_velocity
-        result = self._otg.update(inp, out)
+        result = self._ruckig_update(inp, out)
         if result != Result.Working and result != Result.Finished:
             if target_velocity is not self._zeros:
                 inp.target_velocity = self._zeros
-                result = self._otg.update(inp, out)
+                result = self._ruckig_update(inp, out)
             if result != Result.Working and result != Result.Finished:
                 return self._commit(*self._brake_step(), EnvelopeStatus.BRAKING)
 

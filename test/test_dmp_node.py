@@ -233,7 +233,9 @@ def test_setpoints_follow_the_library_step_through_ik(make_rig, kinematics, dmp_
     goal = hand(start_ns - PERIOD_NS)
     it = dmp.start(x0=x0, goal=goal)
     toward = (goal - x0) * np.array([1.0, 1.0, 0.0])
-    palm = kinematics.handover_rotation(toward)[:, 2]  # orientation "palm" (the default)
+    palm = kinematics.handover_rotation(toward)[:, 2]
+    orientation_task = {"palm": {"palm_normal": palm}, "free": {}}[rig.node.get_parameter(
+        "orientation").value]  # the node's default orientation task
     envelope = SafetyEnvelope(kinematics, SafetyLimits.from_kinematics(kinematics), PERIOD_S)
     envelope.reset(q0)
     q_ik = q0  # the IK is warm-started from its own last solution, not the envelope's output
@@ -242,7 +244,7 @@ def test_setpoints_follow_the_library_step_through_ik(make_rig, kinematics, dmp_
         goal = hand(sample_ns)
         velocity = estimator.update(sample_ns * 1e-9, goal)
         x = it.step(PERIOD_S, goal, velocity)
-        ik = kinematics.solve(x, q_ik, palm_normal=palm,
+        ik = kinematics.solve(x, q_ik, **orientation_task,
                               max_joint_step=kinematics.velocity_limit * PERIOD_S)  # fmt: skip
         q_ik = ik.q
         q = envelope.filter(ik.q)

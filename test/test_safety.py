@@ -149,7 +149,7 @@ def test_config_file_loads_and_round_trips():
     path = config_file("safety.yaml")
     limits = SafetyLimits.from_yaml(path, STUB)
     assert set(CONFIG_DESCRIPTIONS) >= set(limits.to_dict())
-    assert limits.max_tool_speed == 1.0
+    assert limits.max_tool_speed == 1.2
     # the ready posture, where a handover starts, is inside the workspace it configures
     envelope = SafetyEnvelope(STUB, limits, 0.01)
     assert envelope.goal_workspace.contains(STUB.forward(READY)[:3, 3])

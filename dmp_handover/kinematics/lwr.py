@@ -36,11 +36,13 @@ TOOL_FRAME = "lwr_tool"
 DEFAULT_TOOL_OFFSET_M = 0.1
 """Default tool: 0.1 m along the flange z axis (a short hand; the palm centre)."""
 
-TIME_TO_FULL_SPEED_S = 0.25
+TIME_TO_FULL_SPEED_S = 0.1
 """Acceleration limit = velocity limit / this time. KUKA does not publish joint acceleration
-limits for the LWR 4+ (it is torque limited); reaching full speed in a quarter of a second is a
-conservative assumption (about half what a Franka Panda is rated for), ample for a human-paced
-handover (hand speeds about 1 m/s reached in about 0.3 s)."""
+limits for the LWR 4+ (it is torque limited). 0.1 s to full speed (19 rad/s^2 on A1/A2, 36 on
+A4) is an assumption of the same order as the rated accelerations of a comparable 7-DoF
+lightweight arm (Franka Panda: 15-20 rad/s^2). It matters: with 0.25 s the arm cannot follow the
+paper's DMP on the bundled handovers (the demo's final error grows from 1.7 cm to 11 cm), so a
+real LWR's limits should be measured and set here before trusting such a comparison."""
 
 READY_POSTURE = np.array([0.0, -0.6, 0.0, -1.7, 0.0, math.pi / 2 - 1.1, 0.0])
 """The default start and rest posture, rad: upper arm hanging 34 deg behind the vertical, elbow

@@ -24,9 +24,9 @@ States
     toward the hand from the posture held (``dmp/start`` does the same at any time,
     ``dmp/reset`` goes back to ``IDLE``). While ``joint_states`` are stale nothing is published
     once the arm is at rest (the driver holds the last setpoint; a driver that restarted is not
-    sent a posture it is not in); when they come back the node first holds the measured
-    posture (re-based: the driver may have restarted elsewhere), so the setpoints continue from
-    where the robot is, without a jump.
+    sent a posture it is not in); when they come back after such a pause the node first holds
+    the measured posture (re-based: the driver may have restarted elsewhere), so the setpoints
+    continue from where the robot is, without a jump.
 
 Time running backwards (a looping bag) resets the node to ``IDLE``. The DMP gains (formulation,
 K, D, alpha, mu, sigma, kv, dmp_file) can be set at run time when no motion runs: the DMP is
@@ -121,10 +121,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "default: stored in dmp_file", 0.0, 1.0e3,
     ),
     ParameterSpec(
-        "orientation", "palm",
+        "orientation", "free",
         "tool orientation task of the IK (secondary to the position): palm = the palm normal "
         "toward the partner, roll free; full = the palm toward the partner, fingers down; free = "
-        "no orientation task; applies from the next motion",
+        "no orientation task (the default: at the paper's DMP speeds the wrist motion a palm "
+        "task needs uses up the joint speed limits and the hand arrives 3 cm late); applies "
+        "from the next motion",
         choices=ORIENTATIONS,
     ),
     ParameterSpec(
@@ -383,7 +385,7 @@ class DmpNode(Node):
         self._goal_received_s: float | None = None
         self._q_measured: np.ndarray | None = None
         self._joints_received_s: float | None = None
-        self._joints_lost = False  # joint_states went stale since the envelope last took them
+        self._paused = False  # HOLDING, at rest, joint_states stale: no setpoint published
         self._joint_index: list[int] | None = None
         self._joint_names_seen: list[str] | None = None
         self._q_command: np.ndarray | None = None
@@ -576,16 +578,16 @@ class DmpNode(Node):
             return False, "no fresh joint_states: the robot's posture is unknown"
         if not self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
             return False, "no fresh human/hand: no goal"
-        # From HOLDING with the joint feedback kept all along: on from the setpoint held (or
-        # still braking), the stream goes on without a jump. Otherwise (from IDLE, or after
-        # joint_states were lost) from the measured posture, at rest.
-        resume = self.state is State.HOLDING and not self._joints_lost
+        # From HOLDING with the setpoints published all along: on from the setpoint held (or
+        # still braking), the stream goes on without a jump. Otherwise (from IDLE, or after a
+        # pause without joint_states) from the measured posture, at rest.
+        resume = self.state is State.HOLDING and not self._paused
         q = self._q_command.copy() if resume else self._q_measured.copy()
         x0 = self._kinematics.forward(q)[:3, 3]
         self._integrator = self._dmp.start(x0=x0, goal=self._goal)
         if not resume:
             self._envelope.reset(q)
-            self._joints_lost = False
+            self._paused = False
         self._q_command = q
         self._q_ik = q.copy()
         # Palm toward the partner: the horizontal direction from the tool to the hand (lwr_base's
@@ -671,7 +673,6 @@ class DmpNode(Node):
         joints_fresh = self._fresh(
             self._joints_received_s, self._params["joint_state_timeout_s"], now
         )
-        self._joints_lost |= not joints_fresh
         if self.state is State.RUNNING:
             if not joints_fresh:
                 self._hold("joint_states stale: braking to rest, then no setpoint until they "
@@ -695,19 +696,20 @@ class DmpNode(Node):
             self._q_ik = ik.q
             q = self._envelope.filter(ik.q)
         elif not joints_fresh and self._envelope.status == EnvelopeStatus.HOLDING:
-            return  # at rest, robot unknown: the driver holds the last setpoint
+            self._paused = True  # at rest, robot unknown: the driver holds the last setpoint
+            return
         else:
             q = self._envelope.stop()
         self._q_command = np.asarray(q, dtype=float)
         self._publish(now_ns)
 
     def _resume_when_ready(self, now: float) -> None:
-        """HOLDING, at rest, fresh joint_states: re-base if they were lost, resume if the hand
-        is back."""
-        if self._joints_lost:
+        """HOLDING, at rest, fresh joint_states: re-base after a pause, resume if the hand is
+        back."""
+        if self._paused:
             self._q_command = self._q_measured.copy()
             self._envelope.reset(self._q_command)
-            self._joints_lost = False
+            self._paused = False
             self.get_logger().info("joint_states back: holding the measured posture")
         if self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
             self.start_motion("resumed: human/hand and joint_states fresh again")

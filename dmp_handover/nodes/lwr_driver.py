@@ -72,7 +72,7 @@ PARAMETERS = (
         "acceleration_scale",
         2.0,
         "joint acceleration limit of the simulated arm, as a multiple of the conservative "
-        "planning limit LwrKinematics.acceleration_limit (speed limit / 0.25 s): the reserve "
+        "planning limit LwrKinematics.acceleration_limit (speed limit / 0.1 s): the reserve "
         "that lets the position loop catch up while the command itself accelerates at that limit",
         low=1.0,
         high=10.0,
