@@ -9,3 +9,32 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("MPLBACKEND", "Agg")
 if "AMENT_PREFIX_PATH" not in os.environ and os.environ.get("VIRTUAL_ENV"):
     os.environ["AMENT_PREFIX_PATH"] = os.environ["VIRTUAL_ENV"]
+
+
+import pytest
+
+
+@pytest.fixture
+def ros():
+    """A private rclpy context and executor: ``(context, executor, add)``; ``add(node)``
+    registers a node, destroyed with everything else at teardown."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    nodes = []
+
+    def add(node):
+        nodes.append(node)
+        executor.add_node(node)
+        return node
+
+    yield context, executor, add
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+    rclpy.shutdown(context=context)

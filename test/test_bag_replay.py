@@ -4,19 +4,15 @@ and a looping replay driving skeleton_adapter."""
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import HANG_GUARD_S, executable, spin_until
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Empty, String
 from visualization_msgs.msg import MarkerArray
@@ -29,7 +25,6 @@ from dmp_handover.recordings.bag import RecordingWriter, jazzy_typestore
 
 pytestmark = pytest.mark.ros
 
-HANG_GUARD_S = 20.0  # only to fail instead of hanging; never a timing assertion
 T0_NS = 1_700_000_000 * 10**9
 MOCAP_PERIOD_NS = 10_000_000  # 100 Hz
 SKELETON_PERIOD_NS = 33_333_333  # 30 Hz
@@ -108,40 +103,6 @@ def log_times(topics=None):
     times += [("/mocap/giver/hand", T0_NS + i * MOCAP_PERIOD_NS) for i in range(N_MOCAP)]
     times += [("/body_tracking_data", T0_NS + i * SKELETON_PERIOD_NS) for i in range(N_SKELETON)]
     return sorted(t for topic, t in times if topics is None or topic in topics)
-
-
-@pytest.fixture
-def ros():
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield context, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    rclpy.shutdown(context=context)
-
-
-def spin_until(executor, predicate, guard=HANG_GUARD_S):
-    deadline = time.monotonic() + guard
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached (hang guard)")
-        executor.spin_once(timeout_sec=0.01)
-
-
-def executable(console_script, module):
-    """The installed console script (what users run), else ``python -m module``."""
-    script = Path(sys.executable).with_name(console_script)
-    return [str(script)] if script.exists() else [sys.executable, "-m", module]
 
 
 class Probe(Node):

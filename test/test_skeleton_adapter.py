@@ -5,18 +5,15 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from ros_helpers import HANG_GUARD_S, executable, spin_until
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -26,41 +23,6 @@ from dmp_handover.recordings.azure_kinect import HAND_LEFT, HAND_RIGHT, marker_i
 
 pytestmark = pytest.mark.ros
 
-HANG_GUARD_S = 10.0  # only to fail instead of hanging; never a timing assertion
-
-
-@pytest.fixture
-def ros():
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    nodes = []
-
-    def add(node):
-        nodes.append(node)
-        executor.add_node(node)
-        return node
-
-    yield context, executor, add
-    for node in nodes:
-        executor.remove_node(node)
-        node.destroy_node()
-    executor.shutdown()
-    rclpy.shutdown(context=context)
-
-
-def spin_until(executor, predicate, guard=HANG_GUARD_S):
-    deadline = time.monotonic() + guard
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError("condition not reached (hang guard)")
-        executor.spin_once(timeout_sec=0.01)
-
-
-def executable(console_script, module):
-    """The installed console script (what users run), else ``python -m module``."""
-    script = Path(sys.executable).with_name(console_script)
-    return [str(script)] if script.exists() else [sys.executable, "-m", module]
 
 
 class Probe(Node):
