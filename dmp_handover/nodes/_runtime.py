@@ -9,7 +9,9 @@ out-of-range values are refused by rclpy itself.
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +23,10 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+#: Longest time (s) between a stop signal and the spin loop noticing it.
+_STOP_POLL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -71,12 +77,20 @@ def run_node(
     args: Sequence[str] | None = None,
     executor_factory: Callable[[], Any] = SingleThreadedExecutor,
 ) -> int:
-    """Initialise rclpy, spin one node until SIGINT or shutdown, and clean up.
+    """Initialise rclpy, spin one node until SIGINT/SIGTERM or shutdown, and clean up.
 
-    ``KeyboardInterrupt`` and ``ExternalShutdownException`` are the normal way to stop a node:
-    they end it without a traceback. Returns the process exit status.
+    SIGINT and SIGTERM only set a flag that the spin loop checks between callbacks (every
+    ``_STOP_POLL_S`` at most): no ``KeyboardInterrupt`` is ever raised inside rclpy's own code
+    (where it can leave half-built tasks and messages behind, and print tracebacks), so a node
+    stopped by a signal ends cleanly with status 0, its bag written and its DDS participant
+    closed. A refused configuration (a bad file, a bad parameter) exits with status 2.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {
+        signum: signal.signal(signum, lambda *_: stop.set())
+        for signum in (signal.SIGINT, signal.SIGTERM)
+    }
     node = None
     executor = None
     status = 0
@@ -84,28 +98,21 @@ def run_node(
         node = node_factory()
         executor = executor_factory()
         executor.add_node(node)
-        executor.spin()
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=_STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RuntimeError:
-        # a SIGINT landing while rclpy converts a message surfaces as a RuntimeError
-        # ("Unable to convert call argument"); after SIGINT the context is shut down
-        if rclpy.ok():
-            raise
     except (ValueError, ParameterException) as exc:  # refused configuration (file, parameter)
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         status = 2
     finally:
-        # a second SIGINT while cleaning up must not leave a bag or the DDS participant open
-        try:
-            if executor is not None:
-                executor.shutdown()
-            if node is not None:
-                node.destroy_node()
-        except KeyboardInterrupt:
-            if node is not None:
-                node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return status
 
 
