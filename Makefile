@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench figures evaluate bags dmp-default colcon clean
+.PHONY: demo test lint bench bench-quick bench-deps figures evaluate bags dmp-default colcon clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (need Python 3.11; set PYTHON=...)"; exit 2; }
@@ -45,8 +45,20 @@ bags: $(STAMP)
 dmp-default: $(STAMP)
 	$(BIN)/dmp-handover learn bags/handover_00 --out config/dmp_default.yaml
 
-bench: $(STAMP)
+# benchmark peers (movement_primitives, pydmps) and profilers: not runtime dependencies
+BENCH_STAMP := $(VENV)/.installed-bench
+$(BENCH_STAMP): $(STAMP) requirements-bench.txt
+	$(BIN)/python -m pip install -r requirements-bench.txt
+	touch $(BENCH_STAMP)
+
+bench-deps: $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(BIN)/dmp-handover bench
+
+# the short run CI makes (with the peers if `make bench-deps` installed them)
+bench-quick: $(STAMP)
+	$(BIN)/dmp-handover bench --quick --out out/bench
 
 # the ROS user's path: colcon build into ./build ./install
 colcon: $(STAMP)

@@ -28,6 +28,12 @@ setup(
         (f"share/{PACKAGE}/bags", glob("bags/*.md") + glob("bags/*.json")),
     ],
     install_requires=["setuptools"],
+    extras_require={
+        "bench": [
+            "movement_primitives==0.9.1", "pytransform3d==3.18.0", "lxml==6.2.1",
+            "pydmps==0.2", "threadpoolctl==3.6.0", "pyinstrument==5.1.3",
+        ],
+    },
     zip_safe=False,
     maintainer="dmp_handover developers",
     maintainer_email="dev@dmp-handover.invalid",

@@ -77,7 +77,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from dmp_handover.bench import run_bench
 
-    run_bench(out_dir=Path(args.out), quick=args.quick)
+    run_bench(
+        out_dir=Path(args.out), quick=args.quick, rss_minutes=args.rss_minutes,
+        rate_seconds=args.rate_seconds,
+    )
     return 0
 
 
@@ -128,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="benchmarks against peers and the real-time budget")
     p.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")
     p.add_argument("--quick", action="store_true", help="short runs (CI)")
+    p.add_argument("--rss-minutes", type=float, default=None,
+                   help="length of the dmp_node memory run (default 10, --quick 0.5)")
+    p.add_argument("--rate-seconds", type=float, default=None,
+                   help="length of each rate-held run (default 60, --quick 5)")
     p.set_defaults(func=_cmd_bench)
     return parser
 

@@ -37,6 +37,7 @@ relearned from its stored demonstration at once (a bad value is refused with the
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections import deque
 from dataclasses import fields
@@ -77,6 +78,10 @@ MAX_LATE_PERIODS = 5.0
 #: A cycle whose measured period is within this fraction of the nominal one integrates the
 #: nominal period (timer jitter is not motion time).
 NOMINAL_PERIOD_TOLERANCE = 0.5
+#: Shortest time (s) between two warnings of the same kind.
+WARNING_PERIOD_S = 1.0
+# A warning's kind is its text before the first number, list or quoted value.
+_MESSAGE_KIND = re.compile(r"[-\d\['\"]")
 #: Points kept in the ``path`` marker (10 Hz for a minute).
 PATH_MARKER_POINTS = 600
 #: Samples of the ``plan`` marker (a rollout to the current goal over the DMP's duration).
@@ -365,6 +370,7 @@ class DmpNode(Node):
         self._dmp = _relearn(file_dmp, {k: self._params[k] for k in DMP_PARAMETERS})
 
         self._period_s = 1.0 / float(self._params["rate_hz"])
+        self._warned: dict[str, float] = {}
         self._dmp.step_table(self._period_s)  # the cycle then only applies precomputed maps
         self._frame = str(self._params["base_frame"])
         limits = SafetyLimits.from_dict(
@@ -488,25 +494,20 @@ class DmpNode(Node):
 
     def _on_hand(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self._frame:
-            self.get_logger().warning(
-                f"human/hand in frame '{msg.header.frame_id}', expected '{self._frame}': dropped",
-                throttle_duration_sec=1.0,
-            )
+            self._warn(
+                f"human/hand in frame '{msg.header.frame_id}', expected '{self._frame}': dropped")
             return
         p = msg.pose.position
         hand = np.array([p.x, p.y, p.z])
         if not np.all(np.isfinite(hand)):
-            self.get_logger().warning(
-                "human/hand with a non-finite position: dropped", throttle_duration_sec=1.0
-            )
+            self._warn(
+                "human/hand with a non-finite position: dropped")
             return
         goal, clamped = self._workspace.clamp(hand)
         if clamped:
-            self.get_logger().warning(
+            self._warn(
                 f"hand {np.round(hand, 3).tolist()} outside the workspace: goal clamped to "
-                f"{np.round(goal, 3).tolist()}",
-                throttle_duration_sec=1.0,
-            )
+                f"{np.round(goal, 3).tolist()}")
         now = self._now_s()
         # The velocity estimate and the onset use the capture time (the stamp) when there is
         # one: arrival times carry the transport's jitter. Both restart on a time going back.
@@ -519,9 +520,8 @@ class DmpNode(Node):
             if self._onset.update(sampled, hand):
                 ok, message = self.start_motion("onset of the partner's hand")
                 if not ok:
-                    self.get_logger().warning(
-                        f"auto-start refused: {message}", throttle_duration_sec=1.0
-                    )
+                    self._warn(
+                        f"auto-start refused: {message}")
                     self._onset = self._new_onset_detector()
 
     def _on_joint_states(self, msg: JointState) -> None:
@@ -529,23 +529,18 @@ class DmpNode(Node):
             try:
                 index = [list(msg.name).index(n) for n in self._joint_names]
             except ValueError:
-                self.get_logger().warning(
-                    f"joint_states lacks some of {self._joint_names}: dropped",
-                    throttle_duration_sec=1.0,
-                )
+                self._warn(
+                    f"joint_states lacks some of {self._joint_names}: dropped")
                 return
             self._joint_names_seen, self._joint_index = list(msg.name), index
         if len(msg.position) != len(msg.name):
-            self.get_logger().warning(
-                "joint_states with positions not matching names: dropped",
-                throttle_duration_sec=1.0,
-            )
+            self._warn(
+                "joint_states with positions not matching names: dropped")
             return
         q = np.asarray(msg.position, dtype=float)[self._joint_index]
         if not np.all(np.isfinite(q)):
-            self.get_logger().warning(
-                "joint_states with non-finite positions: dropped", throttle_duration_sec=1.0
-            )
+            self._warn(
+                "joint_states with non-finite positions: dropped")
             return
         self._q_measured = q
         self._joints_received_s = self._now_s()
@@ -640,6 +635,18 @@ class DmpNode(Node):
         self._integrator = None
         self._onset = self._new_onset_detector()
 
+    def _warn(self, message: str) -> None:
+        """A warning at most once a second per message kind (its text up to the first value).
+
+        rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call, which
+        costs 0.3-1.4 ms even when the message is suppressed: too much for a 2 ms cycle.
+        """
+        key = _MESSAGE_KIND.split(message, maxsplit=1)[0]
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= WARNING_PERIOD_S:
+            self._warned[key] = now
+            self.get_logger().warning(message)
+
     def _hold(self, reason: str) -> None:
         self.get_logger().warning(f"holding: {reason}")
         self.state = State.HOLDING
@@ -661,10 +668,8 @@ class DmpNode(Node):
             return
         late = dt > MAX_LATE_PERIODS * self._period_s
         if late:
-            self.get_logger().warning(
-                f"control cycle late by {dt * 1e3:.1f} ms: dt clamped",
-                throttle_duration_sec=1.0,
-            )
+            self._warn(
+                f"control cycle late by {dt * 1e3:.1f} ms: dt clamped")
             dt = MAX_LATE_PERIODS * self._period_s
         if self.state is State.IDLE:
             return
