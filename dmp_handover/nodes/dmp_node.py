@@ -777,4 +777,8 @@ class DmpNode(Node):
 
 def main(args=None) -> int:
     """Run dmp_node alone (``ros2 run dmp_handover dmp_node``)."""
-    return run_node(DmpNode, args)
+    # rclpy's EventsExecutor holds 500 Hz where the SingleThreadedExecutor's wait set does not
+    # (dmp-handover bench: 500 vs 444 Hz, 0.6 vs 4.8 % late cycles on a loaded 2-core machine)
+    from rclpy.experimental import EventsExecutor
+
+    return run_node(DmpNode, args, executor_factory=EventsExecutor)
