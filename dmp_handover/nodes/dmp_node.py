@@ -28,6 +28,10 @@ States
     the measured posture (re-based: the driver may have restarted elsewhere), so the setpoints
     continue from where the robot is, without a jump.
 
+A joint state counts from its stamp (the driver's clock must agree with this node's: the same
+machine, simulated time or synchronised clocks; an unstamped one counts from its arrival), so a
+state delivered late is not taken for the robot's posture now.
+
 Time running backwards (a looping bag) resets the node to ``IDLE``. The DMP gains (formulation,
 K, D, alpha, mu, sigma, kv, dmp_file) can be set at run time when no motion runs: the DMP is
 relearned from its stored demonstration at once (a bad value is refused with the reason); while
@@ -542,8 +546,21 @@ class DmpNode(Node):
             self._warn(
                 "joint_states with non-finite positions: dropped")
             return
+        # A state counts from when it was measured (its stamp; never later than its arrival):
+        # one delivered late (a driver that froze and came back sends what it had queued) is
+        # not taken for the posture now, nor one older than the state already taken.
+        now = self._now_s()
+        stamp = msg.header.stamp
+        measured_s = stamp.sec + stamp.nanosec * 1e-9 if stamp.sec or stamp.nanosec else now
+        if measured_s - now > self._params["joint_state_timeout_s"]:  # of a time not yet come
+            self._warn("joint_states stamped in the future: dropped")  # (clock jumped back)
+            return
+        measured_s = min(measured_s, now)
+        if self._joints_received_s is not None and measured_s < self._joints_received_s:
+            self._warn("joint_states older than the state already taken: dropped")
+            return
         self._q_measured = q
-        self._joints_received_s = self._now_s()
+        self._joints_received_s = measured_s
 
     def _fresh(self, received_s: float | None, timeout_s: float, now: float) -> bool:
         return received_s is not None and 0.0 <= now - received_s <= timeout_s
