@@ -11,6 +11,6 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     assert blocks, "README has no python example"
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
-    exec(compile(blocks[0], str(README), "exec"), namespace)  # noqa: S102 - our own README
+    exec(compile(blocks[0], str(README), "exec"), namespace)  # our own README
     assert (tmp_path / "dmp.yaml").exists()
     assert namespace["path"].shape == (1000, 3)
