@@ -56,12 +56,13 @@ def test_soak_at_500_hz_with_a_moving_goal():
     # complete stream: about SOAK_S * 500 setpoints at best; at least a quarter even when
     # starved (otherwise nothing was soaked), and none lost on the way
     assert report.setpoints > SOAK_S * 500 / 4, report.table()
+    assert report.periods_s.max() <= soak.STALL_S, report.table()
+    assert report.held == 0, report.table()
+    # dmp_node counts its cycles since its last start: with no hold, the whole soak
     assert report.node_cycles is not None
     assert 0 <= report.node_cycles - m["checked"] <= IN_FLIGHT, report.table()
-    assert report.periods_s.max() <= soak.STALL_S, report.table()
     _cycles, seconds = report.longest_burst
     assert seconds <= soak.BURST_S, report.table()
-    assert report.held == 0, report.table()
     assert report.rss_growth_mb < 5.0, report.table()
     assert report.exit_codes == {"lwr_driver": 0, "dmp_node": 0}, report.table()
     assert report.tracebacks == 0, report.table()

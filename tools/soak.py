@@ -156,7 +156,8 @@ class SoakReport:
             f"dmp_handover soak: {self.seconds:.0f} s at 500 Hz (wall clock), moving goal, "
             f"nodes at nice {self.niceness}",
             f"  setpoints checked            {m.get('checked', 0)}"
-            + (f" (dmp_node counted {self.node_cycles} cycles)" if self.node_cycles else ""),
+            + (f" (dmp_node counted {self.node_cycles} cycles since its last start)"
+               if self.node_cycles else ""),
             f"  limit violations             {m.get('violations', 0)}",
             f"  setpoint lead over the robot {m.get('peak_gap_periods', 0.0):.1f} periods of "
             "full speed (transport and driver lag)",
