@@ -20,3 +20,33 @@ def executable(console_script, module):
     """The installed console script (what users run), else ``python -m module``."""
     script = Path(sys.executable).with_name(console_script)
     return [str(script)] if script.exists() else [sys.executable, "-m", module]
+
+
+def sigint_after_log(command, ready_text, env=None):
+    """Start ``command`` in its own process group, wait until it logs ``ready_text``, SIGINT
+    the group; return ``(exit status, everything it printed)``."""
+    import os
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=env or dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
+    )  # fmt: skip
+    lines = []
+    try:
+        deadline = time.monotonic() + HANG_GUARD_S
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if ready_text in line or not line:
+                break
+        assert any(ready_text in line for line in lines), lines
+        time.sleep(1.0)  # the log comes from the constructor: let spinning start
+        os.killpg(proc.pid, signal.SIGINT)
+        output, _ = proc.communicate(timeout=HANG_GUARD_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=HANG_GUARD_S)
+    return proc.returncode, "".join(lines) + output

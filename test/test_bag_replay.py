@@ -1,9 +1,6 @@
 """bag_replay: deterministic stepping, real-time playback, /clock, loop, offsets, topic names,
 and a looping replay driving skeleton_adapter."""
 
-import os
-import signal
-import subprocess
 import time
 
 import numpy as np
@@ -12,7 +9,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_helpers import HANG_GUARD_S, executable, spin_until
+from ros_helpers import HANG_GUARD_S, executable, sigint_after_log, spin_until
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Empty, String
 from visualization_msgs.msg import MarkerArray
@@ -276,31 +273,13 @@ def test_sigint_ends_the_executable_cleanly(bag):
     # rate 0.2: SIGINT arrives during playback, before the first loop. (Each loop reopens the
     # bag, and rosbags exec()s generated code when opening; CPython turns a KeyboardInterrupt
     # raised inside exec() of a string into a SIGINT exit status -2 even when it is caught.)
-    proc = subprocess.Popen(
+    status, output = sigint_after_log(
         [*executable("bag_replay", "dmp_handover.nodes.bag_replay"), "--ros-args",
          "-p", f"bag:={bag}", "-p", "loop:=true", "-p", "rate:=0.2"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
-    )  # fmt: skip
-    try:
-        lines = []
-        deadline = time.monotonic() + HANG_GUARD_S
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "replaying" in line or not line:
-                break
-        assert any("replaying" in line for line in lines), lines
-        time.sleep(1.0)  # the log comes from the constructor: let spinning start (a SIGINT
-        # inside rclpy's Executor constructor prints an "Exception ignored" from its __del__)
-        os.killpg(proc.pid, signal.SIGINT)
-        output, _ = proc.communicate(timeout=HANG_GUARD_S)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=HANG_GUARD_S)
-    assert proc.returncode == 0
-    assert "Traceback" not in "".join(lines) + output
+        'replaying',
+    )
+    assert status == 0
+    assert "Traceback" not in output
 
 
 def test_parameters_out_of_range_or_read_only_are_refused(ros, bag):

@@ -3,9 +3,6 @@ bad messages, parameter refusals, time jumps, SIGINT."""
 
 import math
 import os
-import signal
-import subprocess
-import time
 
 import numpy as np
 import pytest
@@ -13,7 +10,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_helpers import HANG_GUARD_S, executable, spin_until
+from ros_helpers import HANG_GUARD_S, executable, sigint_after_log, spin_until
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -243,33 +240,12 @@ def test_invalid_startup_parameters_raise_value_error_naming_them(ros):
 
 def test_sigint_ends_the_executable_cleanly():
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(
+    status, output = sigint_after_log(
         executable("skeleton_adapter", "dmp_handover.nodes.skeleton_adapter"),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
-        start_new_session=True,
+        'following the', env=env,
     )
-    try:
-        lines = []
-        deadline = time.monotonic() + HANG_GUARD_S
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "following the" in line or not line:
-                break
-        assert any("following the" in line for line in lines), lines
-        time.sleep(1.0)  # the log comes from the constructor: let spinning start (a SIGINT
-        # inside rclpy's Executor constructor prints an "Exception ignored" from its __del__)
-        os.killpg(proc.pid, signal.SIGINT)
-        output, _ = proc.communicate(timeout=HANG_GUARD_S)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=HANG_GUARD_S)
-    assert proc.returncode == 0
-    assert "Traceback" not in "".join(lines) + output
+    assert status == 0
+    assert "Traceback" not in output
 
 
 @pytest.fixture(scope="module")
