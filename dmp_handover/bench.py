@@ -195,7 +195,8 @@ def _section_live(s: BenchSettings, results: dict, data) -> None:
             runs.setdefault(executor, {})[f"{rate:g}"] = ros.live_run(
                 rate, s.rate_seconds, executor, warmup_s=s.live_warmup_s
             )
-    headline_executor = "single_threaded" if "single_threaded" in runs else next(iter(runs))
+    # the headline is the executor dmp_node's executable runs (rclpy's EventsExecutor)
+    headline_executor = "events" if "events" in runs else next(iter(runs))
     base_rate = f"{s.rates_hz[0]:g}"
     head = runs[headline_executor][base_rate]
     results["cycle_us"] = {

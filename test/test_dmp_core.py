@@ -180,6 +180,43 @@ def test_step_and_rollout_agree_with_a_moving_goal_and_irregular_steps():
     assert np.allclose(np.array(got), expected, atol=1e-12, rtol=0)
 
 
+def test_step_past_its_table_agrees_with_rollout_once_settled():
+    # a node tracking a still hand runs far past the table (4 tau): the maps there are
+    # computed in chunks, and once they stop changing the last one is reused
+    t, y = reach_demo()
+    dmp = DMP.learn(t, y, formulation="decoupled", kv=5.0)
+    dt = 0.002
+    dmp.step_table(dt)
+    t_eval = np.arange(round(12 * dmp.tau / dt) + 1) * dt
+    goal = y[-1] + 0.05 * np.column_stack([np.sin(t_eval), np.cos(t_eval), 0.1 * t_eval])
+    expected = dmp.rollout(t_eval, goal=goal)
+    integrator = dmp.start(goal=goal[0])
+    got = [integrator.position] + [integrator.step(dt, g) for g in goal[:-1]]
+    assert np.allclose(np.array(got), expected, atol=1e-12, rtol=0)
+    assert integrator._settled is not None  # the reuse happened (else the test says nothing)
+
+
+@pytest.mark.parametrize("n_dims", [1, 2, 3, 7])
+def test_affine_step_kernel_is_the_step_map(n_dims):
+    from dmp_handover.dmp.integrator import ROW_WIDTH, affine_step_kernel
+
+    rng = np.random.default_rng(n_dims)
+    row = rng.normal(size=(n_dims, ROW_WIDTH))
+    x, v, g, gd, x0 = rng.normal(size=(5, n_dims))
+    xs, vs, total = affine_step_kernel(n_dims)(
+        row.ravel().tolist(), x.tolist(), v.tolist(), g.tolist(), gd.tolist(), x0.tolist()
+    )
+    inputs = np.stack([x, v, g, gd, x0, np.ones(n_dims)], axis=1)
+    expected_x = np.einsum("dk,dk->d", row[:, [0, 1, 4, 5, 6, 7]], inputs)
+    expected_v = np.einsum("dk,dk->d", row[:, [2, 3, 8, 9, 10, 11]], inputs)
+    assert np.allclose(xs, expected_x, rtol=1e-14, atol=1e-14)
+    assert np.allclose(vs, expected_v, rtol=1e-14, atol=1e-14)
+    assert total == pytest.approx(expected_x.sum() + expected_v.sum(), rel=1e-12, abs=1e-12)
+    with pytest.raises((TypeError, ValueError)):
+        affine_step_kernel(n_dims)(row.ravel().tolist(), x.tolist(), v.tolist(),
+                                   g.tolist()[:-1] if n_dims > 1 else [], gd.tolist(), x0.tolist())
+
+
 def test_online_state_accessors():
     t, y = reach_demo()
     dmp = DMP.learn(t, y, formulation="decoupled", mu=[0.6, 0.7, 0.8], sigma=[0.05, 0.1, 0.05])
@@ -317,5 +354,22 @@ def test_rollout_and_step_reject_bad_arguments():
         integrator.step(-0.001, dmp.goal)
     with pytest.raises(ValueError, match="goal"):
         integrator.step(0.001, [0.0, np.nan, 0.0])
+    # the hot path checks its inputs on the result: every bad input still names itself, and
+    # a refused step leaves the state where it was
+    integrator.step(0.001, dmp.goal)
+    before = (integrator.position, integrator.time)
+    bad_steps = [
+        ((0.001, np.zeros(4)), "goal must have 3 entries"),
+        ((0.001, np.array([0.0, np.inf, 0.0])), "goal must be finite"),
+        ((0.001, ["a", "b", "c"]), "goal must be 3 numbers"),
+        ((0.001, None), "goal must have 3 entries"),
+        ((0.001, dmp.goal, np.array([0.0, np.nan, 0.0])), "goal_velocity must be finite"),
+        ((0.001, dmp.goal, [0.0, 0.0]), "goal_velocity must have 3 entries"),
+        ((math.nan, dmp.goal), "dt must be a positive finite"),
+    ]
+    for args, match in bad_steps:
+        with pytest.raises(ValueError, match=match):
+            integrator.step(*args)
+        assert np.array_equal(integrator.position, before[0]) and integrator.time == before[1]
     with pytest.raises(ValueError, match="original"):
         DMP.learn(t, np.column_stack([y[:, 0], np.sin(np.pi * t)]), formulation="original")

@@ -581,7 +581,7 @@ def direct_cycles(
 def rss_run(
     seconds: float,
     rate_hz: float = 500.0,
-    executor: str = "single_threaded",
+    executor: str = "events",
     sample_every_s: float = 5.0,
     warmup_s: float = 5.0,
 ) -> dict:

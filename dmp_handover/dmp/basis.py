@@ -39,6 +39,9 @@ class GaussianBasis:
     alpha: float
     centres: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     widths: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    #: half-width (in centres) of the band outside which an activation is below e^-60 of the
+    #: largest of its row; 0: no band (evaluate every basis function)
+    band: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.n_basis == 1:
@@ -50,6 +53,7 @@ class GaussianBasis:
             widths = 4.0 * np.log(1.0 / _CROSSING_HEIGHT) / spacing**2
         object.__setattr__(self, "centres", centres)  # centres c_i, decreasing from 1
         object.__setattr__(self, "widths", widths)  # widths h_i
+        object.__setattr__(self, "band", _band_half_width(centres, widths))
 
     def activations(self, s: ArrayLike) -> NDArray[np.float64]:
         """Basis activations :math:`\\psi_i(s)` (eq 3), shape (len(s), N)."""
@@ -64,6 +68,8 @@ class GaussianBasis:
         weight instead of dividing 0 by 0.
         """
         s = np.atleast_1d(np.asarray(s, dtype=float))
+        if self.band and 2 * self.band + 1 < self.n_basis:
+            return self._normalised_banded(s)
         exponent = s[:, None] - self.centres
         exponent *= exponent
         exponent *= -self.widths
@@ -74,6 +80,60 @@ class GaussianBasis:
         psi = np.exp(exponent, out=exponent)
         psi /= psi.sum(axis=1, keepdims=True)
         return psi
+
+    def _normalised_banded(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`normalised` evaluating only the ``2 band + 1`` functions around each phase's
+        nearest centre; the others are below e^-60 of that one's activation
+        (:func:`_band_half_width`) and are 0 here (a difference below 1e-25 of each row)."""
+        n, width = self.n_basis, 2 * self.band + 1
+        # the centres decrease: the index of the first centre below s, then the nearer one
+        upper = n - np.searchsorted(self.centres[::-1], s, side="right")
+        lower = np.clip(upper - 1, 0, n - 1)
+        upper = np.clip(upper, 0, n - 1)
+        nearest = np.where(
+            np.abs(s - self.centres[lower]) <= np.abs(s - self.centres[upper]), lower, upper
+        )
+        first = np.clip(nearest - self.band, 0, n - width)
+        columns = first[:, None] + np.arange(width)
+        exponent = s[:, None] - self.centres[columns]
+        exponent *= exponent
+        exponent *= -self.widths[columns]
+        # relative to the nearest centre's activation (reductions along a short axis are
+        # slow in numpy: a gather and a matrix-vector product instead of max and sum)
+        rows = np.arange(len(s))
+        exponent -= exponent[rows, nearest - first][:, None]
+        np.maximum(exponent, -60.0, out=exponent)
+        psi = np.exp(exponent, out=exponent)
+        psi /= (psi @ np.ones(width))[:, None]
+        out = np.zeros((len(s), n))
+        out.reshape(-1)[(rows[:, None] * n + columns).reshape(-1)] = psi.reshape(-1)
+        return out
+
+
+#: Bases with more functions than this are evaluated densely (the band is found in O(N^2)).
+_MAX_BANDED_BASIS = 2000
+
+
+def _band_half_width(centres: NDArray[np.float64], widths: NDArray[np.float64]) -> int:
+    """Smallest b such that, for any phase, every function more than b centres from the
+    nearest centre is below e^-60 of the nearest one's activation (so of the row's largest).
+
+    The margin is largest at the boundaries of each centre's cell (the midpoints between
+    neighbouring centres) and at the phase range's ends (s = 0 and 1, and the outer centres),
+    where it is checked. 0 (no band) for one function or more than ``_MAX_BANDED_BASIS``.
+    """
+    n = len(centres)
+    if n < 3 or n > _MAX_BANDED_BASIS:
+        return 0
+    midpoints = 0.5 * (centres[:-1] + centres[1:])
+    # each candidate phase with its nearest centre: a cell's two boundaries and its centre
+    s = np.concatenate([midpoints, midpoints, centres, [0.0, 1.0]])
+    nearest = np.concatenate([np.arange(n - 1), np.arange(1, n), np.arange(n), [n - 1, 0]])
+    exponent = -widths * (s[:, None] - centres) ** 2
+    reference = exponent[np.arange(len(s)), nearest]
+    significant = exponent > reference[:, None] - 60.0
+    distance = np.abs(np.arange(n) - nearest[:, None])
+    return int(np.max(np.where(significant, distance, 0)))
 
 
 def forcing_shape(

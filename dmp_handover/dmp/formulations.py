@@ -129,8 +129,11 @@ def rhs_split(
     c0 = coefficients(s, w_g, zeros, K, 0.0)
     c1 = coefficients(s, w_g, np.ones_like(x), K, 0.0)
 
-    def rhs(c: Coefficients) -> Array:
-        return c.a_start * x0 + c.a_const - c.beta * x - D * v + c.gamma * g
-
-    rest = rhs(c0)
-    return rest, rhs(c1) - rest
+    rest = c0.a_start * x0 + c0.a_const - c0.beta * x - D * v + c0.gamma * g
+    # the slope from the coefficients' differences, not rhs(c1) - rest: no cancellation
+    # against rest (where 1 - w_g is 1e-9, that difference kept only a few digits of it)
+    multiplier = (
+        (c1.a_start - c0.a_start) * x0 + (c1.a_const - c0.a_const)
+        - (c1.beta - c0.beta) * x + (c1.gamma - c0.gamma) * g
+    )
+    return rest, multiplier

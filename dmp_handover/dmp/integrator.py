@@ -24,6 +24,7 @@ reference at rtol 1e-12).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -36,9 +37,8 @@ from dmp_handover.dmp.formulations import Coefficients
 Array = NDArray[np.float64]
 CoefficientsAt = Callable[[Array], Coefficients]
 
-# Online integrator: rows converted from the precomputed table at a time, and the largest
-# chunk of maps computed on the fly (past the table or at an irregular dt).
-_TABLE_CHUNK = 64
+# Online integrator: the largest chunk of maps computed on the fly (past the table or at an
+# irregular dt).
 _MAX_CHUNK = 64
 
 
@@ -236,17 +236,18 @@ class DMPIntegrator:
 
     Created by :meth:`DMP.start`. Each :meth:`step` takes the latest goal (the moving hand) and
     optionally its velocity, and advances by ``dt``. The affine step maps depend on time only:
-    at a fixed ``dt`` they come from the DMP's precomputed table (:meth:`DMP.step_table`) in
-    chunks of plain floats, so a step costs a few scalar multiply-adds per dimension and
+    at a fixed ``dt`` they come from the DMP's precomputed table (:meth:`DMP.step_table`, its
+    rows already plain floats), so a step costs a few scalar multiply-adds per dimension and
     allocates only its (d,) result, and its cost does not grow with elapsed time. A ``dt``
     that changes between calls, or a time past the table, is integrated the same way with
-    maps computed for those steps.
+    maps computed for those steps (in growing chunks while ``dt`` stays fixed); once those
+    maps no longer change (the phase and the weighting have settled), the last one is reused.
     """
 
     def __init__(
         self, coefficients_at: CoefficientsAt, weighting_at: Callable[[float], Array],
         phase_at: Callable[[float], float], tau: float, D: float, x0: Array, goal: Array,
-        table_for: Callable[[float], Array | None] | None = None, stiffness: float = 1.0,
+        table_for: Callable[[float], list | None] | None = None, stiffness: float = 1.0,
         resolution: float = math.inf,
     ) -> None:
         self._coefficients_at = coefficients_at
@@ -259,6 +260,7 @@ class DMPIntegrator:
         self._resolution = resolution
         self._x0 = np.array(x0, dtype=float).tolist()
         self._n_dims = len(self._x0)
+        self._kernel = affine_step_kernel(self._n_dims)
         self._xs = list(self._x0)
         self._vs = [0.0] * self._n_dims
         self._goal = np.array(goal, dtype=float).tolist()
@@ -266,9 +268,12 @@ class DMPIntegrator:
         self._time_base = 0.0
         self._steps = 0  # steps at the current fixed dt since _time_base
         self._fixed_dt = math.nan
-        self._table: Array | None = None  # precomputed maps at _fixed_dt from _time_base = 0
-        self._chunk: list[list[list[float]]] = []
-        self._chunk_start = 0
+        # maps of steps _rows_start ... _rows_start + len(_rows) - 1 at _fixed_dt: the table,
+        # or a chunk computed on the fly; _settled: the map that no longer changes, or None
+        self._rows: list[list[float]] = []
+        self._rows_start = 0
+        self._rows_end = 0
+        self._settled: list[float] | None = None
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -302,32 +307,39 @@ class DMPIntegrator:
         return np.array(self._goal)
 
     # -- stepping ------------------------------------------------------------------------
-    def _next_row(self, dt: float) -> list[list[float]]:
-        """The step map for ``dt`` at the current time (a new chunk when needed)."""
+    def _row_for(self, dt: float) -> list[float]:
+        """The step map for ``dt`` at the current time, when it is not in ``_rows``."""
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         if dt != self._fixed_dt:
             self._time_base = self.time
             self._steps = 0
             self._fixed_dt = dt
-            self._chunk = []
-            self._chunk_start = 0
-            self._table = (
+            self._settled = None
+            table = (
                 self._table_for(dt) if self._table_for and self._time_base == 0.0 else None
             )
+            self._rows, self._rows_start = (table, 0) if table else ([], 0)
+            self._rows_end = len(self._rows)
+            if self._rows:
+                return self._rows[0]
+        if self._settled is not None:
+            return self._settled
+        # past the table, or an irregular dt: grow from one step to _MAX_CHUNK while dt
+        # stays fixed (a jittery dt costs one single-step map)
         start = self._steps
-        table = self._table
-        if table is not None and start < len(table):
-            self._chunk = table[start : start + _TABLE_CHUNK].tolist()
-        else:
-            # past the table, or an irregular dt: grow from one step to _MAX_CHUNK while dt
-            # stays fixed (a jittery dt costs one single-step map)
-            size = min(_MAX_CHUNK, max(1, 2 * len(self._chunk)))
-            t = self._time_base + (start + np.arange(size)) * dt
-            self._chunk = rk4_maps(
-                self._coefficients_at, t, np.full(size, dt), self._tau, self._D,
-                self._stiffness, self._resolution,
-            ).tolist()
-        self._chunk_start = start
-        return self._chunk[0]
+        previous = self._rows
+        size = min(_MAX_CHUNK, max(1, 2 * (self._rows_end - self._rows_start)))
+        t = self._time_base + (start + np.arange(size)) * dt
+        chunk = rk4_maps(
+            self._coefficients_at, t, np.full(size, dt), self._tau, self._D,
+            self._stiffness, self._resolution,
+        )
+        rows = chunk.reshape(size, -1).tolist()
+        if size == _MAX_CHUNK and previous and _settled(chunk, previous[-1]):
+            self._settled = rows[-1]
+        self._rows, self._rows_start, self._rows_end = rows, start, start + size
+        return rows[0]
 
     def step(
         self, dt: float, goal: ArrayLike, goal_velocity: ArrayLike | None = None
@@ -351,60 +363,111 @@ class DMPIntegrator:
             If ``dt`` is not a positive finite number, or ``goal``/``goal_velocity`` are not
             finite with d entries.
         """
-        # hot path of a 500 Hz - 1 kHz loop: plain floats, no numpy until the result
-        if not 0.0 < dt < math.inf:
-            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-        g = goal.tolist() if type(goal) is np.ndarray else _as_floats(goal, self._n_dims, "goal")
-        if len(g) != self._n_dims or not math.isfinite(sum(g)):
-            g = _as_floats(goal, self._n_dims, "goal")  # raises with the reason
-        if goal_velocity is None:
-            # backward difference over the previous step (the time between the previous
-            # goal and this one), zero at the first step: what rollout does
-            previous = self._goal
-            last_dt = self._last_dt
+        # hot path of a 500 Hz - 1 kHz loop: plain floats, no numpy until the result. The
+        # inputs are checked on the result: a non-finite goal or velocity makes it non-finite
+        # (IEEE: 0 * inf and 0 * nan are nan), a wrong length or type fails the arithmetic;
+        # then they are checked and converted one by one, and the step made again
+        steps = self._steps
+        if dt == self._fixed_dt and steps < self._rows_end:
+            row = self._rows[steps - self._rows_start]
+        else:
+            row = self._row_for(dt)
+            steps = self._steps  # 0 if dt changed
+        try:
+            g = goal.tolist()
+            if goal_velocity is None:
+                gd = self._backward_difference(g)
+            else:
+                gd = goal_velocity.tolist()
+            xs, vs, total = self._kernel(row, self._xs, self._vs, g, gd, self._x0)
+        except (AttributeError, TypeError, ValueError):  # not arrays, wrong length, not numbers
+            total = math.nan
+        if total - total != 0.0:  # inf or nan, or not computed
+            g = _as_floats(goal, self._n_dims, "goal")
             gd = (
-                [(g[j] - previous[j]) / last_dt for j in range(self._n_dims)]
-                if last_dt > 0.0 else [0.0] * self._n_dims
-            )
-        elif type(goal_velocity) is np.ndarray:
-            gd = goal_velocity.tolist()
-            if len(gd) != self._n_dims or not math.isfinite(sum(gd)):
-                gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
-        else:
-            gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
-        index = self._steps - self._chunk_start
-        if dt == self._fixed_dt and index < len(self._chunk):
-            row = self._chunk[index]
-        else:
-            row = self._next_row(dt)
-        xs = self._xs[:]
-        vs = self._vs[:]
-        x0 = self._x0
-        for j, (p00, p01, p10, p11, qg0, qd0, qx0, c0, qg1, qd1, qx1, c1) in enumerate(row):
-            x = xs[j]
-            v = vs[j]
-            xs[j] = p00 * x + p01 * v + qg0 * g[j] + qd0 * gd[j] + qx0 * x0[j] + c0
-            vs[j] = p10 * x + p11 * v + qg1 * g[j] + qd1 * gd[j] + qx1 * x0[j] + c1
-        if not math.isfinite(sum(xs) + sum(vs)):
-            raise ValueError(
-                f"step overflowed (goal {g}, goal_velocity {gd}): inputs too large for floats"
-            )
+                self._backward_difference(g) if goal_velocity is None
+                else _as_floats(goal_velocity, self._n_dims, "goal_velocity")
+            )  # fmt: skip
+            xs, vs, total = self._kernel(row, self._xs, self._vs, g, gd, self._x0)
+            if total - total != 0.0:
+                raise ValueError(
+                    f"step overflowed (goal {g}, goal_velocity {gd}): inputs too large for "
+                    "floats"
+                )
         self._xs = xs
         self._vs = vs
-        self._steps += 1
+        self._steps = steps + 1
         self._goal = g
         self._last_dt = dt
         return np.array(xs)
 
 
+    def _backward_difference(self, goal: list[float]) -> list[float]:
+        """Goal velocity: backward difference over the previous step (the time between the
+        previous goal and this one), zero at the first step: what rollout does."""
+        last_dt = self._last_dt
+        if last_dt > 0.0:
+            return [(a - b) / last_dt for a, b in zip(goal, self._goal, strict=True)]
+        return [0.0] * self._n_dims
+
+
+def _settled(chunk: Array, before: list[float]) -> bool:
+    """Whether the maps of ``chunk`` (n, d, 12) equal ``before`` (the map preceding it) to
+    round-off: the coefficients have settled (phase ~0, weighting ~1), so further maps are
+    the same and the last can be reused without changing the result beyond 1e-15."""
+    chunk = chunk.reshape(len(chunk), -1)
+    scale = 1.0 + np.abs(chunk[-1])
+    return bool(np.all(np.abs(chunk - np.asarray(before)) <= 1e-15 * scale))
+
+
+@functools.cache
+def affine_step_kernel(n_dims: int) -> Callable[..., tuple[list[float], list[float], float]]:
+    """The scalar step ``(row, xs, vs, g, gd, x0) -> (xs', vs', sum)`` for ``n_dims`` dimensions.
+
+    ``row`` is one step map flattened (``n_dims * ROW_WIDTH`` floats, see :func:`rk4_maps`);
+    the other arguments are sequences of ``n_dims`` floats; ``sum`` adds up the new state, so
+    one test of it tells whether any entry overflowed or is nan. The update of each dimension is
+    written out (generated once per ``n_dims``): a loop over dimensions with tuple unpacking
+    costs a third more in the online step, whose budget is about 2 us. Raises ValueError or
+    TypeError for arguments of the wrong length or type.
+    """
+    if not 1 <= n_dims <= 64:
+        raise ValueError(f"n_dims must be in [1, 64], got {n_dims!r}")
+    names = ("x", "v", "g", "gd", "s")
+    unpack = [f"({', '.join(f'{n}_{j}' for j in range(n_dims))},) = {arg}"
+              for n, arg in zip(names, ("xs", "vs", "g", "gd", "x0"), strict=True)]
+
+    def affine(j: int, columns: tuple[int, ...]) -> str:
+        # sum of row[column] * input over (x, v, g, gd, x0), plus the constant column
+        inputs = [f"{n}_{j}" for n in names]
+        products = [
+            f"row[{ROW_WIDTH * j + k}] * {u}" for k, u in zip(columns[:-1], inputs, strict=True)
+        ]
+        return " + ".join(products) + f" + row[{ROW_WIDTH * j + columns[-1]}]"
+
+    new_x = [affine(j, (0, 1, 4, 5, 6, 7)) for j in range(n_dims)]  # p00 p01 qg0 qd0 qx0 c0
+    new_v = [affine(j, (2, 3, 8, 9, 10, 11)) for j in range(n_dims)]  # p10 p11 qg1 qd1 qx1 c1
+    assign = [f"nx_{j} = {e}" for j, e in enumerate(new_x)]
+    assign += [f"nv_{j} = {e}" for j, e in enumerate(new_v)]
+    xs_new = ", ".join(f"nx_{j}" for j in range(n_dims))
+    vs_new = ", ".join(f"nv_{j}" for j in range(n_dims))
+    total = " + ".join([f"nx_{j}" for j in range(n_dims)] + [f"nv_{j}" for j in range(n_dims)])
+    source = (
+        "def kernel(row, xs, vs, g, gd, x0):\n"
+        + "".join(f"    {line}\n" for line in unpack + assign)
+        + f"    return [{xs_new}], [{vs_new}], {total}\n"
+    )
+    namespace: dict = {}
+    exec(compile(source, f"<affine_step_kernel({n_dims})>", "exec"), namespace)
+    return namespace["kernel"]
+
+
 def _as_floats(values: ArrayLike, n_dims: int, name: str) -> list[float]:
     """``values`` as a list of ``n_dims`` finite floats, or ValueError naming ``name``."""
-    if isinstance(values, np.ndarray):
+    try:
         items = np.asarray(values, dtype=float).reshape(-1).tolist()
-    elif isinstance(values, int | float):
-        items = [float(values)]
-    else:
-        items = [float(v) for v in values]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be {n_dims} numbers, got {values!r} ({err})") from None
     if len(items) != n_dims:
         raise ValueError(f"{name} must have {n_dims} entries, got {len(items)}")
     for value in items:

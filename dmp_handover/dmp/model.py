@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +74,8 @@ class DMP:
     demo_y: Array | None = None
     one_dimensional: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
-    _tables: dict[tuple[float, float], Array] = field(
+    # step tables by (period, horizon): the read-only array and its rows as Python floats
+    _tables: dict[tuple[float, float], tuple[Array, list]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
 
@@ -232,9 +234,9 @@ class DMP:
         """Number of dimensions d."""
         return int(self.x0.shape[0])
 
-    @property
+    @cached_property
     def basis(self) -> GaussianBasis:
-        """The Gaussian basis functions of the forcing term (eq 3)."""
+        """The Gaussian basis functions of the forcing term (eq 3), made once per DMP."""
         return GaussianBasis(self.n_basis, self.alpha)
 
     def _goal_weight(self, time: Array) -> Array:
@@ -353,11 +355,12 @@ class DMP:
         # a near-step weighting (sigma -> 0) is not resolved by any step: do not chase it
         return max(resolution, self.tau / 2000.0)
 
-    def _cached_table(self, dt: float) -> Array | None:
-        """The step table at ``dt`` if :meth:`step_table` computed it, else None."""
-        for (period, _), table in self._tables.items():
+    def _cached_table(self, dt: float) -> list | None:
+        """The rows of the step table at ``dt`` as nested lists of floats if
+        :meth:`step_table` computed it, else None (what :class:`DMPIntegrator` steps through)."""
+        for (period, _), (_table, rows) in self._tables.items():
             if period == dt:
-                return table
+                return rows
         return None
 
     def step_table(self, dt: float, horizon: float | None = None) -> Array:
@@ -385,8 +388,8 @@ class DMP:
         if not (span > 0.0 and math.isfinite(span)):
             raise ValueError(f"horizon must be positive and finite, got {horizon!r}")
         key = (float(dt), span)
-        table = self._tables.get(key)
-        if table is None:
+        cached = self._tables.get(key)
+        if cached is None:
             count = max(1, math.ceil(span / dt))
             if count > MAX_TABLE_STEPS:
                 raise ValueError(
@@ -402,8 +405,9 @@ class DMP:
             table.flags.writeable = False
             if len(self._tables) >= 4:  # a few periods at most (a node and a test)
                 self._tables.clear()
-            self._tables[key] = table
-        return table
+            # converted once here, where a loop is configured, not in its cycles
+            cached = self._tables[key] = (table, table.reshape(len(table), -1).tolist())
+        return cached[0]
 
     # -- input checks ----------------------------------------------------------------------
     def _check_point(self, value: ArrayLike | None, name: str, default: Array) -> Array:

@@ -9,9 +9,12 @@ out-of-range values are refused by rclpy itself.
 from __future__ import annotations
 
 import importlib
+import math
+import re
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +30,45 @@ from rclpy.signals import SignalHandlerOptions
 
 #: Longest time (s) between a stop signal and the spin loop noticing it.
 _STOP_POLL_S = 0.05
+
+
+class ThrottledLog:
+    """Log messages at most once per ``period_s`` per message kind, for hot callbacks.
+
+    A message's kind is its text up to the first number, list or quoted value, so "cycle late
+    by 3.1 ms" and "cycle late by 4.0 ms" share one throttle. The throttle is decided here,
+    before rclpy is called: rclpy's own ``throttle_duration_sec`` builds the caller's
+    information (``inspect`` reads the source file and walks ``sys.modules``) on every call,
+    which costs 0.3-1.4 ms even when the message is then suppressed: more than a 2 ms cycle
+    can spend, and a late cycle that logs makes the next one late.
+    """
+
+    _KIND = re.compile(r"[-\d\['\"]")
+
+    def __init__(self, logger: Any, period_s: float = 1.0) -> None:
+        self._logger = logger
+        self._period_s = float(period_s)
+        self._last: dict[str, float] = {}
+
+    def _due(self, message: str) -> bool:
+        key = self._KIND.split(message, maxsplit=1)[0]
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < self._period_s:
+            return False
+        self._last[key] = now
+        return True
+
+    def info(self, message: str) -> None:
+        if self._due(message):
+            self._logger.info(message)
+
+    def warning(self, message: str) -> None:
+        if self._due(message):
+            self._logger.warning(message)
+
+    def error(self, message: str) -> None:
+        if self._due(message):
+            self._logger.error(message)
 
 
 @dataclass(frozen=True)

@@ -41,8 +41,8 @@ relearned from its stored demonstration at once (a bad value is refused with the
 from __future__ import annotations
 
 import math
-import re
 import time
+from array import array
 from collections import deque
 from dataclasses import fields
 from enum import Enum
@@ -61,7 +61,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from dmp_handover.dmp import DMP, GoalVelocityEstimator
 from dmp_handover.kinematics import LwrKinematics
-from dmp_handover.nodes._runtime import ParameterSpec, declare_parameters, run_node
+from dmp_handover.nodes._runtime import (
+    ParameterSpec,
+    ThrottledLog,
+    declare_parameters,
+    run_node,
+)
 from dmp_handover.perception import OnsetDetector
 from dmp_handover.resources import config_file
 from dmp_handover.safety import CONFIG_DESCRIPTIONS, EnvelopeStatus, SafetyEnvelope, SafetyLimits
@@ -84,8 +89,6 @@ MAX_LATE_PERIODS = 5.0
 NOMINAL_PERIOD_TOLERANCE = 0.5
 #: Shortest time (s) between two warnings of the same kind.
 WARNING_PERIOD_S = 1.0
-# A warning's kind is its text before the first number, list or quoted value.
-_MESSAGE_KIND = re.compile(r"[-\d\['\"]")
 #: Points kept in the ``path`` marker (10 Hz for a minute).
 PATH_MARKER_POINTS = 600
 #: Samples of the ``plan`` marker (a rollout to the current goal over the DMP's duration).
@@ -303,10 +306,12 @@ def configured_dmp(parameters: dict[str, object]) -> DMP:
 class RateMonitor:
     """Counts control cycles and late cycles; the rate actually held on node and wall clocks."""
 
-    #: Periods kept for the percentiles (a minute at 500 Hz is 30 000).
+    #: Periods kept for the percentiles, the latest ones (a minute at 500 Hz is 30 000).
     MAX_PERIODS = 100_000
 
     def __init__(self) -> None:
+        # raw doubles allocated once (800 kB): the node's memory does not grow as they fill
+        self._periods = array("d", bytes(8 * self.MAX_PERIODS))
         self.reset()
 
     def reset(self) -> None:
@@ -316,14 +321,15 @@ class RateMonitor:
         self._last_node_s = 0.0
         self._first_wall_s = 0.0
         self._last_wall_s = 0.0
-        self._periods: deque[float] = deque(maxlen=self.MAX_PERIODS)
+        self._period_count = 0  # periods recorded; the ring holds the last MAX_PERIODS
 
     def record(self, node_time_s: float, late: bool) -> None:
         wall = time.perf_counter()
         if self._first_node_s is None:
             self._first_node_s, self._first_wall_s = node_time_s, wall
         else:
-            self._periods.append(node_time_s - self._last_node_s)
+            self._periods[self._period_count % self.MAX_PERIODS] = node_time_s - self._last_node_s
+            self._period_count += 1
         self._last_node_s, self._last_wall_s = node_time_s, wall
         self.cycles += 1
         self.late_cycles += int(late)
@@ -333,7 +339,8 @@ class RateMonitor:
         span_node = self._last_node_s - (self._first_node_s or 0.0)
         span_wall = self._last_wall_s - self._first_wall_s
         intervals = max(self.cycles - 1, 0)
-        periods = np.asarray(self._periods) if self._periods else np.zeros(1)
+        kept = min(self._period_count, self.MAX_PERIODS)
+        periods = np.frombuffer(self._periods, count=kept).copy() if kept else np.zeros(1)
         return {
             "cycles": self.cycles,
             "late_cycles": self.late_cycles,
@@ -374,7 +381,7 @@ class DmpNode(Node):
         self._dmp = _relearn(file_dmp, {k: self._params[k] for k in DMP_PARAMETERS})
 
         self._period_s = 1.0 / float(self._params["rate_hz"])
-        self._warned: dict[str, float] = {}
+        self._throttled = ThrottledLog(self.get_logger(), WARNING_PERIOD_S)
         self._dmp.step_table(self._period_s)  # the cycle then only applies precomputed maps
         self._frame = str(self._params["base_frame"])
         limits = SafetyLimits.from_dict(
@@ -653,16 +660,8 @@ class DmpNode(Node):
         self._onset = self._new_onset_detector()
 
     def _warn(self, message: str) -> None:
-        """A warning at most once a second per message kind (its text up to the first value).
-
-        rclpy's own ``throttle_duration_sec`` inspects the caller's frame on every call, which
-        costs 0.3-1.4 ms even when the message is suppressed: too much for a 2 ms cycle.
-        """
-        key = _MESSAGE_KIND.split(message, maxsplit=1)[0]
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= WARNING_PERIOD_S:
-            self._warned[key] = now
-            self.get_logger().warning(message)
+        """A warning at most once a second per message kind (:class:`ThrottledLog`)."""
+        self._throttled.warning(message)
 
     def _hold(self, reason: str) -> None:
         self.get_logger().warning(f"holding: {reason}")

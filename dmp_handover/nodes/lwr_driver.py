@@ -45,7 +45,12 @@ from dmp_handover.errors import InputError
 from dmp_handover.kinematics import BASE_FRAME, READY_POSTURE, LwrKinematics
 from dmp_handover.kinematics.lwr import DEFAULT_TOOL_OFFSET_M
 from dmp_handover.kinematics.mock_lwr import JointCommand, JointDynamics, parse_joint_command
-from dmp_handover.nodes._runtime import ParameterSpec, declare_parameters, run_node
+from dmp_handover.nodes._runtime import (
+    ParameterSpec,
+    ThrottledLog,
+    declare_parameters,
+    run_node,
+)
 
 NODE_NAME = "lwr_driver"
 
@@ -128,6 +133,7 @@ class LwrDriver(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("node_name", NODE_NAME)
         super().__init__(**kwargs)
+        self._throttled = ThrottledLog(self.get_logger())  # hot callbacks: once a second
         values = declare_parameters(self, PARAMETERS)
         tool_offset = list(values["tool_offset"])
         if len(tool_offset) != 3 or not all(math.isfinite(v) for v in tool_offset):
@@ -226,10 +232,7 @@ class LwrDriver(Node):
                 command = JointCommand(knots, positions)
         except (InputError, ValueError, TypeError, OverflowError) as exc:
             self.rejected_commands += 1
-            self.get_logger().error(
-                f"lwr/joint_trajectory refused, holding the last command: {exc}",
-                throttle_duration_sec=1.0,
-            )
+            self._throttled.error(f"lwr/joint_trajectory refused, holding the last command: {exc}")
             return
         self._command = command
         self.accepted_commands += 1
@@ -264,10 +267,7 @@ class LwrDriver(Node):
             if self._time_ns is not None:
                 # The command's times belong to the old time line: hold where it was.
                 self._command = JointCommand.setpoint(self._command.sample(self._time_ns)[0])
-                self.get_logger().info(
-                    "clock went back: time base reset, holding the command",
-                    throttle_duration_sec=1.0,
-                )
+                self._throttled.info("clock went back: time base reset, holding the command")
             self._time_ns = now_ns
             self._publish()
             return
@@ -283,10 +283,8 @@ class LwrDriver(Node):
                 self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
             self._time_ns += self._cycle_ns
         if skipped:
-            self.get_logger().warning(
-                f"clock jumped {(now_ns - self._time_ns) * 1e-9:.3f} s ahead: skipped",
-                throttle_duration_sec=1.0,
-            )
+            jump_s = (now_ns - self._time_ns) * 1e-9
+            self._throttled.warning(f"clock jumped {jump_s:.3f} s ahead: skipped")
             self._time_ns = now_ns
         self._publish()
 

@@ -25,7 +25,12 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from visualization_msgs.msg import Marker, MarkerArray
 
-from dmp_handover.nodes._runtime import ParameterSpec, declare_parameters, run_node
+from dmp_handover.nodes._runtime import (
+    ParameterSpec,
+    ThrottledLog,
+    declare_parameters,
+    run_node,
+)
 from dmp_handover.perception import HANDS, HandTracker, JointMarker
 from dmp_handover.recordings.azure_kinect import CAMERA_FRAME
 from dmp_handover.transforms import Transform
@@ -122,6 +127,7 @@ class SkeletonAdapter(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("node_name", "skeleton_adapter")
         super().__init__(**kwargs)
+        self._throttled = ThrottledLog(self.get_logger())  # hot callbacks: once a second
         values = declare_parameters(self, PARAMETERS)
         self._check(values)
         self.tracker = HandTracker(
@@ -211,9 +217,7 @@ class SkeletonAdapter(Node):
             self.get_logger().info(event)
         if update.rejected:
             summary = ", ".join(f"{n} {reason}" for reason, n in sorted(update.rejected.items()))
-            self.get_logger().warning(
-                f"body_tracking_data: dropped markers: {summary}", throttle_duration_sec=1.0
-            )
+            self._throttled.warning(f"body_tracking_data: dropped markers: {summary}")
         if update.position is None or update.stamp_ns is None:
             return
         self._last_hand_receipt_ns = receipt_ns
