@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench bench-quick bench-deps figures evaluate bags dmp-default colcon clean
+.PHONY: demo test lint bench bench-quick bench-deps figures evaluate bags dmp-default colcon stress soak clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (need Python 3.11; set PYTHON=...)"; exit 2; }
@@ -59,6 +59,15 @@ bench: $(BENCH_STAMP)
 # the short run CI makes (with the peers if `make bench-deps` installed them)
 bench-quick: $(STAMP)
 	$(BIN)/dmp-handover bench --quick --out out/bench
+
+# robustness (issue 8): adversarial inputs against the running graph (60 s), and dmp_node
+# with lwr_driver at 500 Hz on the wall clock for 10 minutes; each prints its table, exit 1 on
+# a failed check. DURATION_S=... (seconds) shortens or lengthens them.
+stress: $(STAMP)
+	$(BIN)/python tools/stress.py $(if $(DURATION_S),--seconds $(DURATION_S))
+
+soak: $(STAMP)
+	$(BIN)/python tools/soak.py $(if $(DURATION_S),--seconds $(DURATION_S))
 
 # the ROS user's path: colcon build into ./build ./install
 colcon: $(STAMP)

@@ -12,6 +12,7 @@ import pytest
 from dmp_handover.dmp import DMP, GoalVelocityEstimator, goal_weight
 from dmp_handover.dmp.basis import GaussianBasis
 from dmp_handover.dmp.weighting import linear_term
+from dmp_handover.errors import InputError
 
 FORMULATIONS = ("original", "bio", "decoupled")
 
@@ -296,6 +297,10 @@ def test_load_errors_name_the_file(tmp_path):
         DMP.load(bad)
     with pytest.raises(ValueError, match=r"missing\.yaml"):
         DMP.load(tmp_path / "missing.yaml")
+    binary = tmp_path / "weights.npz"  # a binary file given by mistake
+    binary.write_bytes(b"PK\x03\x04\x14\x00\x00\x00\x08\x00\xff\xfe\x00")
+    with pytest.raises(InputError, match=r"weights\.npz: not a text file"):
+        DMP.load(binary)
 
 
 def test_goal_velocity_estimator_is_exact_on_a_ramp_and_causal():

@@ -84,7 +84,8 @@ def _brake_bound_s(g, velocity: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize("fault", ["restart_where_it_stopped", "restart_elsewhere",
-                                   "feedback_lost", "frozen_then_late_state"])  # fmt: skip
+                                   "restart_next_to_the_setpoint", "feedback_lost",
+                                   "frozen_then_late_state"])  # fmt: skip
 def test_driver_fault_mid_motion_holds_then_continues_from_the_measured_posture(sim, fault):
     """joint_states stop mid-motion (the driver dies, freezes, or only its feedback is lost):
     the arm brakes to rest and nothing more is sent; when they come back the setpoints start
@@ -111,6 +112,13 @@ def test_driver_fault_mid_motion_holds_then_continues_from_the_measured_posture(
         g.run(down_s, send)
         g.send_joint_state(stress.JOINT_NAMES, before_q, stamp_ns=before_ns)
         g.freeze_driver(False)
+    elif fault == "restart_next_to_the_setpoint":
+        # back a third of a period at full speed from the setpoint held (as a state a little
+        # old, or a driver's tracking error): not elsewhere, the stream goes on from the setpoint
+        g.stop_driver()
+        g.run(down_s, send)
+        offset = g.kinematics.velocity_limit * PERIOD_S / 3
+        g.start_driver(g.setpoints[-1][1] + offset)
     else:
         posture = g.measured_q.copy() if fault == "restart_where_it_stopped" else \
             g.kinematics.ready_posture()
@@ -133,6 +141,13 @@ def test_driver_fault_mid_motion_holds_then_continues_from_the_measured_posture(
         bound = g.monitor.limits.acceleration * PERIOD_S**2
         assert np.all(np.abs(first - posture) <= bound)
         assert g.monitor.rebases == rebases + 1
+    elif fault in ("feedback_lost", "restart_next_to_the_setpoint"):
+        # the robot at (or within a period at full speed of) the setpoint held: the stream
+        # goes on from it, without a step
+        held, first = g.setpoints[count - 1][1], g.setpoints[count][1]
+        bound = g.monitor.limits.acceleration * PERIOD_S**2
+        assert np.all(np.abs(first - held) <= bound)
+        assert g.monitor.rebases == rebases
     assert np.linalg.norm(g.tool - HAND) < REACHED_M
     _assert_clean(g)
 

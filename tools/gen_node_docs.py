@@ -50,7 +50,8 @@ MEANINGS = {
     "lwr/ee_pose": "measured tool pose, `lwr_base`",
     "dmp/cartesian_setpoint": "the DMP's Cartesian setpoint, `lwr_base`",
     "dmp/markers": "RViz: goal, planned path, path so far",
-    "dmp/start": "start a motion now (from the measured posture to the hand)",
+    "dmp/start": "start a motion now (from the measured posture to the hand); a held "
+    "motion also resumes by itself once the hand and joint_states are fresh again",
     "dmp/reset": "abandon the motion, back to idle",
     "/clock": "the recording's log time (simulated time)",
     "experiment/info": "the recording's JSON metadata",
@@ -191,12 +192,17 @@ def describe_nodes(executables: Iterable[str] = NODES) -> list[NodeDoc]:
     from rclpy.context import Context
 
     context = Context()
+    # quiet nodes while they are described; --log-level sets the process's default logger
+    # level, which outlives the context: restore it (a later node in this process, e.g. in
+    # the test suite, must still warn)
+    default_level = rclpy.logging.get_logger_effective_level("")
     rclpy.init(context=context, args=["--ros-args", "--log-level", "error"])
     try:
         with tempfile.TemporaryDirectory(prefix="gen_node_docs_") as workdir:
             return [describe_node(e, context, Path(workdir)) for e in executables]
     finally:
         rclpy.shutdown(context=context)
+        rclpy.logging.set_logger_level("", default_level)
 
 
 # ---------------------------------------------------------------------------------- markdown

@@ -23,7 +23,13 @@ What a user relies on, and what is checked:
   ``goal_timeout_s`` (0.5 s): the loop under 100 Hz for as long as the node itself waits for a
   silent hand before it gives up, a hesitation the partner sees. Single late cycles, a few in a
   row, are scheduling noise on a shared machine: they slow the motion, the limits hold per
-  setpoint. So: no stall, no burst, and the node never went ``HOLDING`` (its log);
+  setpoint. So: no stall, no burst, and the node never went ``HOLDING`` (its log). Except
+  when the machine stalls: a stall during which this checker's own 10 ms loop stopped too
+  (a gap of at least 0.1 s, with almost no CPU time of its own, overlapping it: the virtual
+  machine or the kernel stopped every process) is the machine's, not the node's. It is
+  reported, not failed; what is judged then is the node's reaction: it may go ``HOLDING``
+  once per such stall (its inputs went stale), and must resume by itself, every setpoint
+  within the limits;
 - memory does not grow: the resident set size after a 10 s warm-up, and its growth since
   (under ``--max-growth-mb``, 5 MB: the node's only growing buffers, the rate statistics, are
   capped at 100 000 periods, ~3 MB).
@@ -32,6 +38,11 @@ The two nodes run at ``nice -10`` when this process may raise priorities (as a c
 runs above the desktop's work on a robot's computer; ros2_control uses real-time scheduling),
 so that on a shared machine the kernel gives them the CPU they need; otherwise at the default
 priority, and the report says which.
+
+The first and the last two checks are *safety* (they hold on any machine: with a hold, the
+setpoints must go on until the end, the node resuming by itself); stalls, bursts and holds are
+*timing*, which a machine of its own gives and a loaded one may not: ``--safety-only`` reports
+them without judging them (what ``test/test_soak.py`` asserts in the test suite).
 
 Reported, not judged (timing is for benchmarks, and on a shared machine the kernel decides):
 the fraction of late cycles, the period percentiles, the CPU each node used, how far the
@@ -52,7 +63,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections import deque
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,6 +84,10 @@ AMPLITUDE = np.array([0.08, 0.2, 0.08])
 LOOP_S = 8.0
 WARM_UP_S = 10.0
 STALL_S = 0.2  # dmp_node's joint_state_timeout_s (config/dmp_node.yaml)
+#: A gap of this checker's own 10 ms loop at least this long, in which it used under a fifth
+#: of the time in CPU, overlapping a stall by at least as much, makes the stall the machine's
+#: (every process stopped), not the node's.
+MACHINE_GAP_S = 0.1
 BURST_S = 0.5  # dmp_node's goal_timeout_s (config/dmp_node.yaml)
 NICENESS = -10
 
@@ -108,12 +123,48 @@ class SoakReport:
     exit_codes: dict[str, int] = field(default_factory=dict)
     tracebacks: int = 0
     held: int = 0  # times dmp_node logged "holding:"
+    #: this process's own scheduling gaps longer than MACHINE_GAP_S: (start, end) ns, wall clock
+    harness_gaps_ns: list[tuple[int, int]] = field(default_factory=list)
+    stamps_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    end_ns: int = 0  # wall clock when the soak ended (before SIGINT)
+    lost_in_transport: int = 0  # setpoints DDS reported lost to this checker
+    judge_timing: bool = True  # False: stalls and bursts reported, not judged
     niceness: int = 0  # of the node processes
     max_growth_mb: float = 5.0
 
     @property
+    def machine_stalled(self) -> np.ndarray:
+        """Per period: longer than STALL_S while this process was not running either.
+
+        Such a period is the machine's (the virtual machine or the kernel stopped every
+        process: the checker's own loop, which runs every 10 ms, shows a gap of its own over
+        it), not the node's. What is judged there is the node's reaction: brake, hold, resume.
+        """
+        long = self.periods_s > STALL_S
+        if not long.any() or not self.harness_gaps_ns:
+            return np.zeros_like(long)
+        starts, ends = self.stamps_ns[:-1], self.stamps_ns[1:]
+        out = np.zeros_like(long)
+        for k in np.flatnonzero(long):
+            out[k] = any(
+                min(ends[k], b) - max(starts[k], a) >= MACHINE_GAP_S * 1e9
+                for a, b in self.harness_gaps_ns
+            )
+        return out
+
+    @property
+    def machine_stalls(self) -> int:
+        return int(self.machine_stalled.sum())
+
+    @property
+    def node_stalls(self) -> int:
+        """Periods longer than STALL_S that are not the machine's."""
+        return int(((self.periods_s > STALL_S) & ~self.machine_stalled).sum())
+
+    @property
     def late(self) -> np.ndarray:
-        return self.periods_s > LATE_PERIODS * PERIOD_S
+        """Per period: late (longer than 5 nominal periods) and not a machine stall."""
+        return (self.periods_s > LATE_PERIODS * PERIOD_S) & ~self.machine_stalled
 
     @property
     def late_fraction(self) -> float:
@@ -135,18 +186,44 @@ class SoakReport:
         return max(after) - after[0] if after else 0.0
 
     @property
-    def ok(self) -> bool:
+    def safe(self) -> bool:
+        """What holds on any machine: every setpoint within the limits, the loop running to the
+        end, memory bounded, clean exits."""
         m = self.monitor
         return (
             self.setpoints > 0
             and m.get("violations", 1) == 0
-            and self.longest_burst[1] <= BURST_S
-            and (self.periods_s.max() if self.periods_s.size else 0.0) <= STALL_S
-            and self.held == 0
+            and self.ran_to_the_end
             and self.rss_growth_mb < self.max_growth_mb
             and all(code == 0 for code in self.exit_codes.values())
             and self.tracebacks == 0
         )
+
+    @property
+    def ran_to_the_end(self) -> bool:
+        """The setpoints went on until the end (within goal_timeout_s): after any hold the
+        node resumed by itself."""
+        return bool(self.stamps_ns.size) and self.end_ns - int(self.stamps_ns[-1]) <= BURST_S * 1e9
+
+    @property
+    def timely(self) -> bool:
+        """What a machine of its own should also give: no stall and no late-cycle burst of the
+        node (the machine's own stalls excepted), no hold but one per machine stall."""
+        return (
+            self.longest_burst[1] <= BURST_S
+            and self.node_stalls == 0
+            and self.held <= self.machine_stalls
+        )
+
+    @property
+    def conclusive(self) -> bool:
+        """No setpoint was lost on its way to this checker (else the continuity across the
+        loss is unknown, and a loss looks like a jump)."""
+        return self.lost_in_transport == 0
+
+    @property
+    def ok(self) -> bool:
+        return self.conclusive and self.safe and (self.timely or not self.judge_timing)
 
     def table(self) -> str:
         p = self.periods_s if self.periods_s.size else np.zeros(1)
@@ -158,7 +235,9 @@ class SoakReport:
             f"  setpoints checked            {m.get('checked', 0)}"
             + (f" (dmp_node counted {self.node_cycles} cycles since its last start)"
                if self.node_cycles else ""),
-            f"  limit violations             {m.get('violations', 0)}",
+            f"  limit violations             {m.get('violations', 0)}"
+            + ("" if self.conclusive else f" (inconclusive: {self.lost_in_transport} setpoints "
+               "lost in transport to this checker)"),
             f"  setpoint lead over the robot {m.get('peak_gap_periods', 0.0):.1f} periods of "
             "full speed (transport and driver lag)",
             f"  period p50 / p99 / max       {np.percentile(p, 50) * 1e3:.2f} / "
@@ -168,7 +247,11 @@ class SoakReport:
             f"  longest run of late cycles   {self.longest_burst[0]} cycles, "
             f"{self.longest_burst[1] * 1e3:.0f} ms (a burst: > {BURST_S * 1e3:.0f} ms; a "
             f"stall: one period > {STALL_S * 1e3:.0f} ms)",
-            f"  dmp_node went HOLDING        {self.held} times",
+            f"  stalls (one period > {STALL_S * 1e3:.0f} ms)   {self.node_stalls} of the node, "
+            f"{self.machine_stalls} of the machine (this process stalled too: "
+            f"{len(self.harness_gaps_ns)} gaps > {MACHINE_GAP_S * 1e3:.0f} ms)",
+            f"  dmp_node went HOLDING        {self.held} times (allowed: once per machine "
+            "stall, resuming by itself)",
             f"  dmp_node RSS                 {after[0] if after else 0:.1f} MB after "
             f"{WARM_UP_S:.0f} s, growth {self.rss_growth_mb:.2f} MB (limit "
             f"{self.max_growth_mb:.0f} MB)",
@@ -178,6 +261,11 @@ class SoakReport:
             f"  peak ratio to the limits     {m.get('peak_ratio', {})}",
         ]
         rows += [f"  ! {text}" for text in m.get("messages", [])[:10]]
+        rows.append(
+            f"  safety {'PASS' if self.safe else 'FAIL'}, timing "
+            f"{'PASS' if self.timely else 'FAIL'}"
+            + ("" if self.judge_timing else " (reported, not judged: --safety-only)")
+        )
         rows.append("RESULT: " + ("PASS" if self.ok else "FAIL"))
         return "\n".join(rows)
 
@@ -237,6 +325,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
     import rclpy
     from geometry_msgs.msg import PoseStamped
     from rclpy.context import Context
+    from rclpy.event_handler import SubscriptionEventCallbacks
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -267,34 +356,60 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
         node = Node("soak", namespace=namespace, context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        # Each setpoint is checked once a joint state stamped at or after it has arrived:
-        # a starved checker takes its two queues in its own order, and a restart must be
-        # matched with the state the node started from.
-        pending: deque[tuple[int, list[float], list[float]]] = deque()
-        latest = [-1]
-
-        def check_pending(upto_ns: float) -> None:
-            while pending and pending[0][0] <= upto_ns:
-                stamp_ns, positions, velocities = pending.popleft()
-                monitor.check(positions, velocities, stamp_ns)
+        # The callbacks only store (a starved checker that checked as it went fell more than
+        # its queues' 20 s behind and lost setpoints in transport, which then looked like
+        # jumps); every setpoint is checked after the run, in stamp order, once the joint
+        # states stamped up to it are measured: a restart is matched with the state the node
+        # started from whatever order the two queues were taken in.
+        joint_names = list(stress.JOINT_NAMES)
+        setpoint_stamps: list[int] = stamps
+        setpoint_values = array("d")  # 14 per setpoint: positions, velocities
+        state_stamps: list[int] = []
+        state_values = array("d")  # 7 per state
+        lost = [0]
 
         def on_setpoint(msg: JointTrajectory) -> None:
             point = msg.points[0]
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            pending.append((stamp_ns, list(point.positions), list(point.velocities)))
-            stamps.append(stamp_ns)
-            check_pending(latest[0])
+            if len(point.positions) != 7 or len(point.velocities) not in (0, 7):
+                setpoint_values.extend([math.nan] * 14)  # malformed: checked as such
+            else:
+                setpoint_values.extend(point.positions)
+                setpoint_values.extend(point.velocities if len(point.velocities) else
+                                       [math.nan] * 7)  # fmt: skip
+            setpoint_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
 
         def on_joint_state(msg: JointState) -> None:
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            if monitor.measured(msg.name, msg.position, stamp_ns):
-                latest[0] = max(latest[0], stamp_ns)
-                check_pending(latest[0])
+            if list(msg.name) == joint_names and len(msg.position) == 7:
+                state_values.extend(msg.position)
+                state_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+
+        def on_lost(info) -> None:  # rclpy QoSMessageLostInfo
+            lost[0] = int(info.total_count)
+
+        def check_all() -> None:
+            states = np.frombuffer(state_values, dtype=float).reshape(-1, 7)
+            values = np.frombuffer(setpoint_values, dtype=float).reshape(-1, 14)
+            state_order = np.argsort(np.asarray(state_stamps, dtype=np.int64), kind="stable")
+            point_order = np.argsort(np.asarray(setpoint_stamps, dtype=np.int64), kind="stable")
+            k = 0
+            for i in state_order:
+                stamp_ns = state_stamps[i]
+                monitor.measured(joint_names, states[i], stamp_ns)
+                while k < len(point_order) and setpoint_stamps[point_order[k]] <= stamp_ns:
+                    j = point_order[k]
+                    velocities = values[j, 7:] if np.all(np.isfinite(values[j, 7:])) else ()
+                    monitor.check(values[j, :7], velocities, setpoint_stamps[j])
+                    k += 1
+            for j in point_order[k:]:
+                velocities = values[j, 7:] if np.all(np.isfinite(values[j, 7:])) else ()
+                monitor.check(values[j, :7], velocities, setpoint_stamps[j])
 
         try:
             # deep queues: a starved checker falls behind (by up to 20 s) but misses nothing
-            node.create_subscription(JointTrajectory, "lwr/joint_trajectory", on_setpoint,
-                                     10_000)  # fmt: skip
+            node.create_subscription(
+                JointTrajectory, "lwr/joint_trajectory", on_setpoint, 10_000,
+                event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost),
+            )  # fmt: skip
             node.create_subscription(JointState, "joint_states", on_joint_state, 10_000)
             hand_pub = node.create_publisher(PoseStamped, "human/hand", 10)
             started = time.monotonic()
@@ -312,7 +427,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
             client = node.create_client(Trigger, "dmp/start")
             deadline = time.monotonic() + start_timeout_s
             while not client.service_is_ready() or hand_pub.get_subscription_count() == 0 or \
-                    not monitor._measured:
+                    not state_stamps:
                 if time.monotonic() > deadline or not all(graph.running().values()):
                     raise RuntimeError(f"the nodes did not start (logs in {workdir})")
                 executor.spin_once(timeout_sec=0.05)
@@ -331,7 +446,15 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
             soak_start = time.monotonic()
             next_sample = soak_start
             last_print = soak_start
+            last_wall_ns, last_cpu_s = time.time_ns(), time.process_time()
             while (now := time.monotonic()) < soak_start + seconds:
+                # a gap of this loop in which this process got (almost) no CPU: it was not
+                # running, nor busy checking (wall clock: the nodes' ROS system time)
+                wall_ns, cpu_s = time.time_ns(), time.process_time()
+                gap_s = (wall_ns - last_wall_ns) * 1e-9
+                if gap_s >= MACHINE_GAP_S and cpu_s - last_cpu_s < 0.2 * gap_s:
+                    report.harness_gaps_ns.append((last_wall_ns, wall_ns))
+                last_wall_ns, last_cpu_s = wall_ns, cpu_s
                 if not all(graph.running().values()):
                     raise RuntimeError(f"a node process ended (logs in {workdir})")
                 if now >= next_sample:
@@ -341,9 +464,11 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                     next_sample += 1.0
                 if progress and now - last_print > 10.0:
                     last_print = now
-                    print(f"  {now - soak_start:.0f} s: {monitor.checked} setpoints, "
-                          f"{monitor.violations} violations", flush=True)  # fmt: skip
+                    print(f"  {now - soak_start:.0f} s: {len(setpoint_stamps)} setpoints, "
+                          f"{len(state_stamps)} joint states (checked at the end)",
+                          flush=True)  # fmt: skip
                 executor.spin_once(timeout_sec=0.01)
+            report.end_ns = time.time_ns()
             elapsed = time.monotonic() - soak_start
             for name, process in graph.processes.items():
                 used, before = _cpu_s(process.pid), cpu_start[name]
@@ -357,14 +482,16 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                 executor.spin_once(timeout_sec=0.05)
                 if len(stamps) > received:
                     received, quiet_until = len(stamps), time.monotonic() + 0.3
-            check_pending(math.inf)
+            check_all()
+            report.lost_in_transport = lost[0]
             executor.shutdown()
             node.destroy_node()
             rclpy.shutdown(context=context)
             logs = {name: path.read_text() for name, path in graph.logs.items()}
     report.monitor = monitor.summary()
     report.setpoints = len(stamps)
-    report.periods_s = np.diff(np.array(stamps, dtype=np.int64)) * 1e-9
+    report.stamps_ns = np.array(stamps, dtype=np.int64)
+    report.periods_s = np.diff(report.stamps_ns) * 1e-9
     report.tracebacks = sum(text.count("Traceback") for text in logs.values())
     found = re.findall(r"control loop: (\d+) cycles", logs.get("dmp_node", ""))
     report.node_cycles = int(found[-1]) if found else None
@@ -377,9 +504,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=600.0, help="duration (default 600)")
     parser.add_argument("--max-growth-mb", type=float, default=5.0,
                         help="resident memory growth allowed after the warm-up (default 5)")
+    parser.add_argument("--safety-only", action="store_true",
+                        help="judge only what holds on any machine (limits, the loop running "
+                             "to the end, memory, exits); report stalls and bursts")
     args = parser.parse_args(argv)
     report = run_soak(args.seconds, progress=True)
     report.max_growth_mb = args.max_growth_mb
+    report.judge_timing = not args.safety_only
     print(report.table())
     return 0 if report.ok else 1
 

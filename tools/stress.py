@@ -152,9 +152,11 @@ class SetpointMonitor:
         self._rebase_tolerance = float(rebase_tolerance)
         self._workspace = limits.workspace
         self._measured: deque[np.ndarray] = deque(maxlen=8)
-        # (stamp ns, q) of the last second at 1 kHz, to find by time the state a restart
-        # started from when this monitor does not get the messages in the node's order
-        self._stamped: deque[tuple[int, np.ndarray]] = deque(maxlen=1024)
+        # (stamp ns, q) of the last 30 s at 1 kHz, to find by time the state a restart
+        # started from when this monitor does not get the messages in the node's order: a
+        # starved checker may take seconds of joint states from its queue before the setpoint
+        # that answers one of them (with one second kept, a restart was then flagged a jump)
+        self._stamped: deque[tuple[int, np.ndarray]] = deque(maxlen=30_000)
         self._fresh_measured: deque[np.ndarray] = deque(maxlen=8)
         self.reset_stream()
         self.checked = 0

@@ -152,9 +152,14 @@ def load_dmp(path: Path) -> DMP:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"DMP file {path}: cannot read it ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"DMP file {path}: not a text file (byte {exc.start} is not UTF-8); expected the "
+            "YAML that DMP.save or `dmp-handover learn` writes"
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -25,8 +25,9 @@ States
     ``dmp/reset`` goes back to ``IDLE``). While ``joint_states`` are stale nothing is published
     once the arm is at rest (the driver holds the last setpoint; a driver that restarted is not
     sent a posture it is not in); when they come back after such a pause the node first holds
-    the measured posture (re-based: the driver may have restarted elsewhere), so the setpoints
-    continue from where the robot is, without a jump.
+    the measured posture if the robot is elsewhere (more than one period at full speed from the
+    setpoint held: the driver may have restarted there), so the setpoints continue from where
+    the robot is, and otherwise goes on from the setpoint held, so the stream has no step.
 
 A joint state counts from its stamp (the driver's clock must agree with this node's: the same
 machine, simulated time or synchronised clocks; an unstamped one counts from its arrival), so a
@@ -152,11 +153,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ),
     ParameterSpec(
         "goal_timeout_s", 0.5,
-        "goal silent for longer than this (s): the arm decelerates and holds", 0.01, 10.0,
+        "goal silent for longer than this (s): the arm decelerates and holds; it resumes by "
+        "itself (a new motion from the held posture) once the goal is back", 0.01, 10.0,
     ),
     ParameterSpec(
         "joint_state_timeout_s", 0.2,
-        "joint_states older than this (s): no motion is started or continued", 0.005, 10.0,
+        "joint_states older than this (s): no motion is started or continued (the arm "
+        "brakes and holds; it resumes by itself once they are fresh again)", 0.005, 10.0,
     ),
     ParameterSpec(
         "goal_velocity_cutoff_hz", 5.0,
@@ -728,10 +731,18 @@ class DmpNode(Node):
         """HOLDING, at rest, fresh joint_states: re-base after a pause, resume if the hand is
         back."""
         if self._paused:
-            self._q_command = self._q_measured.copy()
-            self._envelope.reset(self._q_command)
+            offset = np.abs(self._q_measured - self._q_command)
+            if np.any(offset > self._kinematics.velocity_limit * self._period_s):
+                # the robot is elsewhere (a driver restarted there): restart from its posture
+                self._q_command = self._q_measured.copy()
+                self._envelope.reset(self._q_command)
+                self.get_logger().info("joint_states back: holding the measured posture")
+            else:
+                # within one period at full speed of the setpoint held (the driver held it, the
+                # state is its tracking error or a little old): going on from the setpoint keeps
+                # the stream continuous, where a re-base would step by that offset
+                self.get_logger().info("joint_states back: the robot holds the setpoint")
             self._paused = False
-            self.get_logger().info("joint_states back: holding the measured posture")
         if self._fresh(self._goal_received_s, self._params["goal_timeout_s"], now):
             self.start_motion("resumed: human/hand and joint_states fresh again")
 
