@@ -7,6 +7,15 @@ import os
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Decoded recordings are cached (dmp_handover/recordings/cache.py): the tests' temporary bags
+# go to a cache of this test session, not the user's ~/.cache.
+if "DMP_HANDOVER_CACHE" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    os.environ["DMP_HANDOVER_CACHE"] = tempfile.mkdtemp(prefix="dmp_handover_test_cache_")
+    atexit.register(shutil.rmtree, os.environ["DMP_HANDOVER_CACHE"], ignore_errors=True)
 if "AMENT_PREFIX_PATH" not in os.environ and os.environ.get("VIRTUAL_ENV"):
     os.environ["AMENT_PREFIX_PATH"] = os.environ["VIRTUAL_ENV"]
 

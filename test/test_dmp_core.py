@@ -378,3 +378,22 @@ def test_rollout_and_step_reject_bad_arguments():
         assert np.array_equal(integrator.position, before[0]) and integrator.time == before[1]
     with pytest.raises(ValueError, match="original"):
         DMP.learn(t, np.column_stack([y[:, 0], np.sin(np.pi * t)]), formulation="original")
+
+
+def test_goal_velocity_update_many_is_update_in_turn():
+    from dmp_handover.dmp import GoalVelocityEstimator
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.005, 0.04, 300))
+    t[100] = t[99]  # a repeated stamp (ignored)
+    t[200:] -= 1.0  # time going back (restart)
+    goals = np.cumsum(rng.normal(0.0, 0.01, (300, 3)), axis=0)
+    one = GoalVelocityEstimator(3, cutoff_hz=4.0)
+    expected = np.array([one.update(ti, gi) for ti, gi in zip(t, goals, strict=True)])
+    many = GoalVelocityEstimator(3, cutoff_hz=4.0)
+    first, second = many.update_many(t[:150], goals[:150]), many.update_many(t[150:], goals[150:])
+    got = np.vstack([first, second])
+    assert np.array_equal(got, expected)  # the same arithmetic: bit for bit
+    assert np.array_equal(many.velocity, one.velocity)
+    with pytest.raises(ValueError, match="finite"):
+        many.update_many([1.0, np.nan], [[0.0] * 3, [0.0] * 3])

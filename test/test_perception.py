@@ -398,3 +398,35 @@ def test_tracker_rejects_out_of_range_configuration_and_keeps_old_values():
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             tracker.configure(**kwargs)
     assert tracker.hand == "right" and tracker.timeout_s == 0.5 and tracker.body_id == -1
+
+
+def _online_onset(t, positions, **kwargs):
+    detector = OnsetDetector(**kwargs)
+    for ti, pi in zip(t, positions, strict=True):
+        if detector.update(ti, pi):
+            return detector.onset_time
+    return None
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_detect_onset_is_the_online_detector_over_the_recording(seed):
+    # the offline detector is vectorised: it must find the online rule's onset, sample for
+    # sample, on reaches with noise, jittered spacing, short and long gaps and glitches
+    rng = np.random.default_rng(seed)
+    n = 400
+    t = np.cumsum(rng.uniform(0.006, 0.014, n))
+    for _ in range(rng.integers(0, 4)):  # gaps, some longer than max_gap_s (0.25 s)
+        k = rng.integers(1, n)
+        t[k:] += rng.choice([0.08, 0.2, 0.4])
+    start = rng.uniform(t[0], t[-1])
+    progress = np.clip((t - start) / rng.uniform(0.4, 1.2), 0.0, 1.0)
+    reach = (10 * progress**3 - 15 * progress**4 + 6 * progress**5)[:, None]
+    positions = reach * rng.normal(0.0, 0.3, 3) + rng.normal(0.0, 0.0008, (n, 3))
+    glitches = rng.integers(0, n, 3)
+    positions[glitches] += rng.normal(0.0, 0.05, (3, 3))
+    kwargs = {"direction": [1.0, 0.0, 0.0]} if seed % 3 == 0 else {}
+    if seed % 4 == 1:
+        kwargs["window_s"] = 0.05
+    expected = _online_onset(t, positions, **kwargs)
+    got = detect_onset(t, positions, **kwargs)
+    assert got == (pytest.approx(expected, abs=1e-12) if expected is not None else None)

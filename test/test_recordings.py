@@ -22,10 +22,19 @@ from dmp_handover.recordings import (
 )
 from dmp_handover.recordings.azure_kinect import HAND_RIGHT, JOINT_COUNT, split_marker_id
 from dmp_handover.recordings.bag import jazzy_typestore
+from dmp_handover.recordings.cache import CACHE_ENV
 from dmp_handover.recordings.synthesis import synthesize_sequence, write_sequence
 
 STORE = jazzy_typestore()
 T0 = 1_700_000_000 * 10**9
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _private_cache(tmp_path_factory):
+    """This module's throwaway bags go to a cache of its own, not the user's."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(CACHE_ENV, str(tmp_path_factory.mktemp("cache")))
+        yield
 
 
 @pytest.fixture(scope="module")

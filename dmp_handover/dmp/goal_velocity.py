@@ -55,6 +55,38 @@ class GoalVelocityEstimator:
         """The current estimate (units of the goal per second), shape (d,)."""
         return np.array(self._estimate)
 
+    def update_many(self, t: ArrayLike, goals: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`update` with each sample in turn; the estimates after each, shape (n, d).
+
+        The same arithmetic in the same order on plain floats (identical results), without
+        the per-call conversions: for recordings, where it is called for every sample.
+        """
+        times = np.asarray(t, dtype=float).reshape(-1)
+        values = np.asarray(goals, dtype=float).reshape(len(times), -1)
+        if values.shape[1] != self.n_dims:
+            raise ValueError(f"goals must have {self.n_dims} columns, got {values.shape[1]}")
+        if not (np.all(np.isfinite(values)) and np.all(np.isfinite(times))):
+            raise ValueError("t and goals must be finite")
+        out = []
+        time_constant = self._time_constant
+        estimate = list(self._estimate)
+        last_time, last = self._last_time, self._last_goal
+        for ti, gi in zip(times.tolist(), values.tolist(), strict=True):
+            dt = ti - last_time
+            if math.isnan(dt) or dt < 0.0:  # first sample, or time went back: start again
+                estimate = [0.0] * self.n_dims
+                last_time, last = ti, gi
+            elif dt > 0.0:
+                gain = -math.expm1(-dt / time_constant)
+                estimate = [
+                    e + gain * ((g - p) / dt - e)
+                    for e, g, p in zip(estimate, gi, last, strict=True)
+                ]
+                last_time, last = ti, gi
+            out.append(estimate)
+        self._estimate, self._last_time, self._last_goal = list(estimate), last_time, last
+        return np.array(out, dtype=float).reshape(len(times), self.n_dims)
+
     def update(self, t: float, goal: ArrayLike) -> NDArray[np.float64]:
         """Take the goal observed at time ``t`` (s); return the velocity estimate (d,)."""
         values = np.asarray(goal, dtype=float).reshape(-1).tolist()

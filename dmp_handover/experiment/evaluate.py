@@ -247,6 +247,44 @@ def drive(
     ValueError
         If the observed hand starts after ``t_start`` or ``dt``/times are inconsistent.
     """
+    inputs = _drive_inputs(
+        t_observed, observed, t_start, t_end, dt, goal_velocity, cutoff_hz, include_times
+    )
+    start = np.asarray(x0, dtype=float)
+    if not online:
+        return _rollout(dmp, inputs, start)
+    times, goals, velocities = inputs.times, inputs.goals, inputs.velocities
+    n_steps = times.size - 1
+    path = np.empty((n_steps + 1, goals.shape[1]))
+    it = dmp.start(x0=start, goal=goals[0])
+    path[0] = it.position
+    for k in range(n_steps):
+        path[k + 1] = it.step(float(inputs.steps[k]), goals[k], goal_velocity=velocities[k])
+    return DrivenPath(times, path)
+
+
+@dataclass(frozen=True)
+class _DriveInputs:
+    """The time grid and the held goal (and goal velocity) of one run of :func:`drive`."""
+
+    t_start: float  # s, the observed clock
+    times: NDArray  # (M + 1,) s, the observed clock, from t_start
+    steps: NDArray  # (M,) s, regular steps exactly dt
+    goals: NDArray  # (M + 1, d) held goal at each time
+    velocities: NDArray  # (M + 1, d) held goal velocity (zeros without the estimator)
+
+
+def _drive_inputs(
+    t_observed: ArrayLike,
+    observed: ArrayLike,
+    t_start: float,
+    t_end: float,
+    dt: float,
+    goal_velocity: bool,
+    cutoff_hz: float,
+    include_times: Sequence[float],
+) -> _DriveInputs:
+    """Check the arguments of :func:`drive` and build its grid and held inputs."""
     from dmp_handover.dmp import GoalVelocityEstimator
 
     t_obs = np.asarray(t_observed, dtype=float)
@@ -266,7 +304,6 @@ def drive(
     extra = [t for t in (t_end, *include_times) if t_start < t <= t_end]
     times = np.unique(np.concatenate([grid, extra]))
     times = times[np.concatenate([[True], np.diff(times) > 1e-9])]  # no sliver steps
-    n_steps = times.size - 1
     steps = np.diff(times)
     # regular steps exactly dt (not the rounded differences), so the integrator reuses its
     # precomputed step maps instead of recomputing them for every slightly different dt
@@ -279,20 +316,20 @@ def drive(
         # only, so holding it from the sample's time on is causal
         estimator = GoalVelocityEstimator(obs.shape[1], cutoff_hz=cutoff_hz)
         last = int(latest[-1])
-        at_sample = np.array([estimator.update(t_obs[i], obs[i]) for i in range(last + 1)])
+        at_sample = estimator.update_many(t_obs[: last + 1], obs[: last + 1])
         velocities = at_sample[latest]
     else:
         velocities = np.zeros_like(goals)
-    start = np.asarray(x0, dtype=float)
-    if not online:
-        path = dmp.rollout(times - t_start, goal=goals, x0=start, goal_velocity=velocities)
-        return DrivenPath(times, np.asarray(path).reshape(times.size, -1))
-    path = np.empty((n_steps + 1, obs.shape[1]))
-    it = dmp.start(x0=start, goal=goals[0])
-    path[0] = it.position
-    for k in range(n_steps):
-        path[k + 1] = it.step(float(steps[k]), goals[k], goal_velocity=velocities[k])
-    return DrivenPath(times, path)
+    return _DriveInputs(t_start, times, steps, goals, velocities)
+
+
+def _rollout(dmp, inputs: _DriveInputs, x0: NDArray) -> DrivenPath:
+    """:meth:`DMP.rollout` over the inputs of :func:`drive` (its default, offline mode)."""
+    times = inputs.times
+    path = dmp.rollout(
+        times - inputs.t_start, goal=inputs.goals, x0=x0, goal_velocity=inputs.velocities
+    )
+    return DrivenPath(times, np.asarray(path).reshape(times.size, -1))
 
 
 def formulation_dmps(base, settings: DmpSettings) -> dict:
@@ -317,18 +354,59 @@ def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT) -> Dr
     The start position is the receiver's hand at its onset (de-noised, as the robot knows its
     own position exactly); the goal velocity is estimated for ``decoupled_kv`` only.
     """
-    x0 = metrics.smooth_track(trial.t_receiver, trial.receiver, [trial.onset_time])[0]
     return drive(
         dmp,
         trial.t_giver,
         trial.giver,
         trial.onset_time,
         trial.end_time,
-        x0,
+        start_position(trial),
         dt=dt,
         goal_velocity=formulation == "decoupled_kv",
         include_times=(trial.exchange_time,),
     )
+
+
+def start_position(trial: Trial) -> NDArray:
+    """The DMP's start: the receiver's hand at its onset, de-noised by ``smooth_track``."""
+    return metrics.smooth_track(trial.t_receiver, trial.receiver, [trial.onset_time])[0]
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """What :func:`run_trial` computes from a trial alone, shared by every DMP driven with it.
+
+    The start position, the time grid and the held goal do not depend on the DMP, nor does the
+    goal-velocity estimate (``decoupled_kv``), so :func:`evaluate_trials` and :func:`sweep`
+    compute them once per trial instead of once per formulation and setting; driving with a
+    plan gives the same path as :func:`run_trial`, bit for bit.
+    """
+
+    x0: NDArray
+    held: _DriveInputs  # goal velocity zero (kv = 0 formulations)
+    estimated: _DriveInputs | None  # goal velocity estimated (decoupled_kv), if planned
+
+
+def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True) -> TrialPlan:
+    """The :class:`TrialPlan` of a trial (with the goal-velocity estimate if ``goal_velocity``)."""
+    inputs = _drive_inputs(
+        trial.t_giver, trial.giver, trial.onset_time, trial.end_time, dt, goal_velocity,
+        GOAL_VELOCITY_CUTOFF_HZ, (trial.exchange_time,),
+    )
+    if not goal_velocity:
+        return TrialPlan(start_position(trial), inputs, None)
+    # the same grid and goals with the velocity drive() holds at zero for kv = 0
+    held = replace(inputs, velocities=np.zeros_like(inputs.goals))
+    return TrialPlan(start_position(trial), held, inputs)
+
+
+def run_planned(dmp, plan: TrialPlan, formulation: str) -> DrivenPath:
+    """:func:`run_trial` from a :class:`TrialPlan` of the trial (the same path)."""
+    if formulation != "decoupled_kv":
+        return _rollout(dmp, plan.held, plan.x0)
+    if plan.estimated is None:
+        raise ValueError("plan: made without the goal-velocity estimate that decoupled_kv needs")
+    return _rollout(dmp, plan.estimated, plan.x0)
 
 
 def approach_part(trial: Trial, path: DrivenPath) -> DrivenPath:
@@ -350,20 +428,43 @@ def score(trial: Trial, path: DrivenPath) -> dict:
     - extra: ``reversal_per_axis_m`` (x, y, z of ``lwr_base``), the partner's peak speed and
       time to the exchange.
     """
-    approach = approach_part(trial, path)
-    per_axis = [metrics.reversal(path.position[:, k]) for k in range(path.position.shape[1])]
-    return {
-        "rmse_m": metrics.rmse(approach.t, approach.position, trial.t_receiver, trial.receiver),
-        "final_error_m": metrics.final_error(path.t, path.position, trial.t_giver, trial.giver,
-                                             trial.exchange_time),
-        "reversal_m": float(sum(per_axis)),
-        "time_to_goal_s": metrics.time_to_goal(path.t, path.position, trial.t_giver,
-                                               trial.giver, t_start=trial.onset_time),
-        "peak_speed_mps": metrics.peak_speed(path.t, path.position),
-        "reversal_per_axis_m": per_axis,
-        "partner_peak_speed_mps": trial.partner_peak_speed,
-        "partner_time_to_exchange_s": trial.exchange_time - trial.onset_time,
-    }
+    return score_paths(trial, [path])[0]
+
+
+def score_paths(trial: Trial, paths: Sequence[DrivenPath]) -> list[dict]:
+    """:func:`score` of several paths of one trial (e.g. its formulations), in order.
+
+    Paths on one time grid (all the paths of a :class:`TrialPlan`) share the reference parts
+    of the metrics (the partner interpolated, the giver's hand de-noised), computed once;
+    every value equals that of :func:`score`, bit for bit.
+    """
+    if not paths:
+        return []
+    t = paths[0].t
+    if not all(p.t is t or np.array_equal(p.t, t) for p in paths[1:]):
+        return [row for p in paths for row in score_paths(trial, [p])]
+    positions = [p.position for p in paths]
+    approach = t <= trial.exchange_time + 1e-9  # approach_part
+    rmse = metrics.rmse_many(t[approach], [x[approach] for x in positions], trial.t_receiver,
+                             trial.receiver)
+    final = metrics.final_error_many(t, positions, trial.t_giver, trial.giver,
+                                     trial.exchange_time)
+    to_goal = metrics.time_to_goal_many(t, positions, trial.t_giver, trial.giver,
+                                        t_start=trial.onset_time)
+    rows = []
+    for k, x in enumerate(positions):
+        per_axis = [metrics.reversal(x[:, j]) for j in range(x.shape[1])]
+        rows.append({
+            "rmse_m": rmse[k],
+            "final_error_m": final[k],
+            "reversal_m": float(sum(per_axis)),
+            "time_to_goal_s": to_goal[k],
+            "peak_speed_mps": metrics.peak_speed(t, x),
+            "reversal_per_axis_m": per_axis,
+            "partner_peak_speed_mps": trial.partner_peak_speed,
+            "partner_time_to_exchange_s": trial.exchange_time - trial.onset_time,
+        })
+    return rows
 
 
 def evaluate_trials(
@@ -374,8 +475,12 @@ def evaluate_trials(
     dt: float = DEFAULT_DT,
     progress: bool = False,
     keep_paths: bool = False,
+    plans: Sequence[TrialPlan] | None = None,
 ) -> tuple[list[dict], dict]:
     """Metrics of every (trial, formulation); optionally the generated paths.
+
+    ``plans`` (:func:`plan_trial` of each trial at ``dt``, in order) are made here when not
+    given; :func:`sweep` passes them so that they are made once for all its settings.
 
     Returns
     -------
@@ -386,12 +491,20 @@ def evaluate_trials(
     """
     from tqdm import tqdm
 
+    if plans is None:
+        plans = [plan_trial(t, dt, goal_velocity="decoupled_kv" in formulations) for t in trials]
+    if len(plans) != len(trials):
+        raise ValueError(f"plans: expected one per trial ({len(trials)}), got {len(plans)}")
     dmps = formulation_dmps(base, settings)
     rows, paths = [], {}
-    for trial in tqdm(trials, desc="evaluate", unit="seq", disable=not progress, file=sys.stderr):
-        for name in formulations:
-            path = run_trial(dmps[name], trial, name, dt)
-            rows.append({"bag": str(trial.path), "formulation": name, **score(trial, path),
+    for trial, plan in tqdm(
+        list(zip(trials, plans, strict=True)), desc="evaluate", unit="seq",
+        disable=not progress, file=sys.stderr,
+    ):
+        driven = [run_planned(dmps[name], plan, name) for name in formulations]
+        for name, path, scores in zip(formulations, driven, score_paths(trial, driven),
+                                      strict=True):
+            rows.append({"bag": str(trial.path), "formulation": name, **scores,
                          "onset_time_s": trial.onset_time, "exchange_time_s": trial.exchange_time})
             if keep_paths:
                 paths[(trial.name, name)] = path
@@ -486,12 +599,13 @@ def sweep(
     ]
     total = sum(len(values) for _, values, _, _, _ in plan)
     bar = tqdm(total=total, desc="sweep", unit="cfg", disable=not progress, file=sys.stderr)
+    plans = [plan_trial(trial, dt) for trial in trials]  # the same for every setting
     out = []
     for label, values, field_name, formulations, objective in plan:
         configs, aggs = [], []
         for value in values:
             cfg = replace(settings, **{field_name: value})
-            rows, _ = evaluate_trials(base, trials, cfg, formulations, dt)
+            rows, _ = evaluate_trials(base, trials, cfg, formulations, dt, plans=plans)
             configs.append(cfg)
             aggs.append({f: _aggregate(rows, f) for f in formulations})
             bar.update()

@@ -11,12 +11,12 @@ file it loads must hold the shape with the robot's axes; the frame name is store
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import butter, filtfilt
 
 from dmp_handover.errors import InputError, RecordingError
 from dmp_handover.experiment.metrics import closest_approach_time, smooth_track
@@ -93,6 +93,17 @@ def robot_frame_in_mocap(rec, subject: str = "receiver") -> Transform:
     return lwr_base_in_mocap(means[0], means[1])
 
 
+@functools.lru_cache(maxsize=32)
+def _butter_2(normalised_cutoff: float) -> tuple[NDArray, NDArray]:
+    """``scipy.signal.butter(2, normalised_cutoff)``, computed once per cut-off (read-only)."""
+    from scipy.signal import butter  # imported on first use: scipy.signal is slow to import
+
+    b, a = butter(2, normalised_cutoff)
+    b.setflags(write=False)
+    a.setflags(write=False)
+    return b, a
+
+
 def low_pass(t: NDArray, positions: NDArray, cutoff_hz: float = DEMO_CUTOFF_HZ) -> NDArray:
     """Zero-phase Butterworth low-pass of a measured track (offline only: it is not causal).
 
@@ -122,7 +133,9 @@ def low_pass(t: NDArray, positions: NDArray, cutoff_hz: float = DEMO_CUTOFF_HZ) 
     nyquist = 0.5 / dt
     if not 0.0 < cutoff_hz < nyquist:
         raise ValueError(f"cutoff_hz: must be in (0, {nyquist:.1f}) Hz, got {cutoff_hz}")
-    b, a = butter(2, cutoff_hz / nyquist)
+    from scipy.signal import filtfilt
+
+    b, a = _butter_2(cutoff_hz / nyquist)
     if grid.size <= 3 * max(len(a), len(b)):
         raise RecordingError("track too short to low-pass before learning")
     filtered = filtfilt(b, a, uniform, axis=0)

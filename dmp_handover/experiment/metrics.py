@@ -14,6 +14,8 @@ noise by about the square root of the number of samples in the window.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -173,17 +175,33 @@ def rmse(t_gen: ArrayLike, generated: ArrayLike, t_ref: ArrayLike, reference: Ar
     ValueError
         If a path is malformed, the dimensions differ or the time windows do not overlap.
     """
-    t_gen, generated = _path(t_gen, generated, "generated")
+    return rmse_many(t_gen, [generated], t_ref, reference)[0]
+
+
+def rmse_many(
+    t_gen: ArrayLike, generated: Sequence[ArrayLike], t_ref: ArrayLike, reference: ArrayLike
+) -> list[float]:
+    """:func:`rmse` of several generated paths sampled at the same times ``t_gen``.
+
+    The reference is interpolated once; each value equals :func:`rmse` of that path, bit for
+    bit. ``generated`` is a sequence of (N, d) arrays; the other arguments and the errors are
+    those of :func:`rmse`.
+    """
+    pairs = [_path(t_gen, g, "generated") for g in generated]
+    if not pairs:
+        return []
+    t_gen, checked = pairs[0][0], [g for _, g in pairs]
     t_ref, reference = _path(t_ref, reference, "reference")
-    if generated.shape[1] != reference.shape[1]:
-        raise ValueError(
-            f"generated and reference have {generated.shape[1]} and {reference.shape[1]} dims"
-        )
+    for g in checked:
+        if g.shape[1] != reference.shape[1]:
+            raise ValueError(
+                f"generated and reference have {g.shape[1]} and {reference.shape[1]} dims"
+            )
     inside = (t_gen >= t_ref[0]) & (t_gen <= t_ref[-1])
     if not np.any(inside):
         raise ValueError("generated and reference paths have no common time window")
     ref = interpolate_path(t_ref, reference, t_gen[inside])
-    return float(np.sqrt(np.mean(np.sum((generated[inside] - ref) ** 2, axis=1))))
+    return [float(np.sqrt(np.mean(np.sum((g[inside] - ref) ** 2, axis=1)))) for g in checked]
 
 
 def final_error(
@@ -226,7 +244,27 @@ def final_error(
     ValueError
         If a path is malformed or ``exchange_time`` is outside either path's time range.
     """
-    t_gen, generated = _path(t_gen, generated, "generated")
+    return final_error_many(t_gen, [generated], t_obs, observed, exchange_time, half_window_s)[0]
+
+
+def final_error_many(
+    t_gen: ArrayLike,
+    generated: Sequence[ArrayLike],
+    t_obs: ArrayLike,
+    observed: ArrayLike,
+    exchange_time: float,
+    half_window_s: float = SMOOTHING_HALF_WINDOW_S,
+) -> list[float]:
+    """:func:`final_error` of several generated paths sampled at the same times ``t_gen``.
+
+    The observed hand is de-noised once; each value equals :func:`final_error` of that path,
+    bit for bit. ``generated`` is a sequence of (N, d) arrays; the other arguments and the
+    errors are those of :func:`final_error`.
+    """
+    pairs = [_path(t_gen, g, "generated") for g in generated]
+    if not pairs:
+        return []
+    t_gen, checked = pairs[0][0], [g for _, g in pairs]
     t_obs, observed = _path(t_obs, observed, "observed")
     for name, t in (("generated", t_gen), ("observed", t_obs)):
         if not t[0] <= exchange_time <= t[-1]:
@@ -234,9 +272,10 @@ def final_error(
                 f"exchange_time {exchange_time:.3f} s is outside the {name} path "
                 f"[{t[0]:.3f}, {t[-1]:.3f}] s"
             )
-    x = interpolate_path(t_gen, generated, [exchange_time])[0]
     g = smooth_track(t_obs, observed, [exchange_time], half_window_s)[0]
-    return float(np.linalg.norm(x - g))
+    return [
+        float(np.linalg.norm(interpolate_path(t_gen, x, [exchange_time])[0] - g)) for x in checked
+    ]
 
 
 def closest_approach_time(
@@ -374,7 +413,30 @@ def time_to_goal(
     ValueError
         If a path is malformed, the paths do not overlap or ``tolerance_m`` is not positive.
     """
-    t_gen, generated = _path(t_gen, generated, "generated")
+    return time_to_goal_many(
+        t_gen, [generated], t_obs, observed, tolerance_m, t_start, half_window_s
+    )[0]
+
+
+def time_to_goal_many(
+    t_gen: ArrayLike,
+    generated: Sequence[ArrayLike],
+    t_obs: ArrayLike,
+    observed: ArrayLike,
+    tolerance_m: float = GOAL_TOLERANCE_M,
+    t_start: float | None = None,
+    half_window_s: float = SMOOTHING_HALF_WINDOW_S,
+) -> list[float | None]:
+    """:func:`time_to_goal` of several generated paths sampled at the same times ``t_gen``.
+
+    The observed hand is de-noised once at those times; each value equals
+    :func:`time_to_goal` of that path, bit for bit. ``generated`` is a sequence of (N, d)
+    arrays; the other arguments and the errors are those of :func:`time_to_goal`.
+    """
+    pairs = [_path(t_gen, g, "generated") for g in generated]
+    if not pairs:
+        return []
+    t_gen, checked = pairs[0][0], [g for _, g in pairs]
     t_obs, observed = _path(t_obs, observed, "observed")
     if not tolerance_m > 0.0:
         raise ValueError(f"tolerance_m must be > 0, got {tolerance_m}")
@@ -383,15 +445,18 @@ def time_to_goal(
     if not np.any(inside):
         raise ValueError("generated and observed paths have no common time window")
     tq = t_gen[inside]
-    distance = np.linalg.norm(
-        generated[inside] - smooth_track(t_obs, observed, tq, half_window_s), axis=1
-    )
-    outside = np.flatnonzero(distance > tolerance_m)
-    if outside.size == 0:
-        return float(tq[0] - start)
-    if outside[-1] == tq.size - 1:
-        return None
-    return float(tq[outside[-1] + 1] - start)
+    goal = smooth_track(t_obs, observed, tq, half_window_s)
+    out: list[float | None] = []
+    for g in checked:
+        distance = np.linalg.norm(g[inside] - goal, axis=1)
+        outside = np.flatnonzero(distance > tolerance_m)
+        if outside.size == 0:
+            out.append(float(tq[0] - start))
+        elif outside[-1] == tq.size - 1:
+            out.append(None)
+        else:
+            out.append(float(tq[outside[-1] + 1] - start))
+    return out
 
 
 def peak_speed(t: ArrayLike, positions: ArrayLike) -> float:

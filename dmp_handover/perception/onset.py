@@ -248,8 +248,59 @@ def detect_onset(
         raise ValueError(
             f"direction: expected {points.shape[1]} components, got {np.shape(direction)}"
         )
+    # the parameters' checks, and the direction normalised, as online
     detector = OnsetDetector(speed_threshold_mps, duration_s, direction, window_s, max_gap_s)
-    for ti, pi in zip(times, points, strict=True):
-        if detector.update(ti, pi):
-            return detector.onset_time
-    return None
+    return _onset_vectorised(times, points, detector)
+
+
+def _onset_vectorised(times: NDArray[np.float64], points: NDArray[np.float64],
+                      detector: OnsetDetector) -> float | None:  # fmt: skip
+    """:meth:`OnsetDetector.update` over a whole recording, as arrays (same rule, same
+    windows; sums in another order, so speeds equal to round-off).
+
+    Sample k's window is the samples from ``j_k = min(k - 1, max(s_k, i_k))`` to k, with
+    ``s_k`` the first sample after the last gap longer than ``max_gap_s`` and ``i_k`` the
+    first sample at or after ``t_k - window_s`` (the online deque keeps at least two); it
+    gives an estimate when it spans at least half a window.
+    """
+    n = len(times)
+    if n < 2:
+        return None
+    gaps = np.flatnonzero(np.diff(times) > detector.max_gap_s) + 1
+    segment_start = np.zeros(n, dtype=np.int64)
+    segment_start[gaps] = gaps
+    segment_start = np.maximum.accumulate(segment_start)
+    k = np.arange(n)
+    first = np.searchsorted(times, times - detector.window_s, side="left")
+    first = np.minimum(k - 1, np.maximum(segment_start, first))
+    span = times - times[np.maximum(first, 0)]
+    estimate = (k > segment_start) & (span >= 0.5 * detector.window_s)
+    if not estimate.any():
+        return None
+    k, first = k[estimate], first[estimate]
+    width = int(np.max(k - first)) + 1
+    rows = first[:, None] + np.arange(width)
+    inside = rows <= k[:, None]
+    rows = np.minimum(rows, k[:, None])
+    count = inside.sum(axis=1)
+    t_win = np.where(inside, times[rows], 0.0)
+    t_mean = t_win.sum(axis=1) / count
+    centred = np.where(inside, t_win - t_mean[:, None], 0.0)
+    p_win = points[rows]  # (m, width, d)
+    p_mean = np.where(inside[..., None], p_win, 0.0).sum(axis=1) / count[:, None]
+    velocity = np.einsum("mw,mwd->md", centred, p_win - p_mean[:, None, :])
+    velocity /= np.einsum("mw,mw->m", centred, centred)[:, None]
+    if detector.direction is None:
+        speed = np.linalg.norm(velocity, axis=1)
+    else:
+        speed = velocity @ detector.direction
+    # runs of estimates at or above the threshold within a segment (samples without an
+    # estimate neither break nor extend a run, as online)
+    fast = speed >= detector.speed_threshold_mps
+    segment = segment_start[k]
+    starts = fast & np.r_[True, ~fast[:-1] | (segment[1:] != segment[:-1])]
+    run_first = np.maximum.accumulate(np.where(starts, np.arange(len(k)), -1))
+    held = fast & (t_mean - t_mean[np.maximum(run_first, 0)] >= detector.duration_s)
+    if not held.any():
+        return None
+    return float(t_mean[run_first[int(np.argmax(held))]])
