@@ -4,7 +4,8 @@
 executables, parameter files, parameters, remappings) and creates the nodes
 
 - in this process, every node in one ``SingleThreadedExecutor`` of one ``Context``
-  (:class:`Graph`), or
+  (:class:`Graph`), or run by a :class:`DirectDispatcher` (``direct=True``), which calls the
+  nodes' callbacks itself in the executor's order and passes their messages without DDS, or
 - one process per node (``processes=True``, :class:`ProcessGraph`), each started like
   ``ros2 run dmp_handover <executable>`` in its own process group and stopped with SIGINT.
 
@@ -16,17 +17,21 @@ Users can import it in their own scripts::
         graph.spin_for(10.0)
 
 :func:`run_demo` is ``dmp-handover demo``: the recording is replayed in deterministic mode (the
-replay advances simulated time by a fixed step and the executor then runs until no callback is
-ready, so the result does not depend on the machine's speed), the robot is recorded, compared
-with the recorded receiver (the metrics of CONTRACTS.md section 5), and figures are written.
+replay advances simulated time by a fixed step and the graph then runs until no callback is
+ready, so the result does not depend on the machine's speed; the callbacks are dispatched
+directly, about 10x faster than through the executor and with the same result), the robot is
+recorded, compared with the recorded receiver (the metrics of CONTRACTS.md section 5), and
+figures are written. The real-time mode runs one process per node over DDS.
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import importlib
 import inspect
 import json
+import operator
 import os
 import re
 import shutil
@@ -35,7 +40,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,6 +69,12 @@ STOP_TIMEOUT_S = 10.0
 
 
 # ---------------------------------------------------------------------------------- config
+def _load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` with libyaml's parser when PyYAML has it (the same safe constructor
+    and resolver; 10-20x faster: a parameter file in 0.3 ms instead of 5)."""
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+
+
 def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> dict[str, Any]:
     """The graph configuration as a dictionary, checked.
 
@@ -89,7 +101,7 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
     if isinstance(config, str | Path):
         path = Path(config)
         try:
-            data = yaml.safe_load(path.read_text())
+            data = _load_yaml(path.read_text())
         except (OSError, yaml.YAMLError) as exc:
             raise InputError(f"graph config {path}: cannot be read ({exc})") from exc
         base_dir = path.parent
@@ -154,7 +166,7 @@ def _flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def params_from_file(path: Path, node_name: str) -> dict[str, Any]:
     """The ``ros__parameters`` of ``node_name`` (and of ``/**``) in a ROS 2 parameter file."""
     try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
+        data = _load_yaml(Path(path).read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
         raise InputError(f"params_file {path}: cannot be read ({exc})") from exc
     values: dict[str, Any] = {}
@@ -235,21 +247,431 @@ def declared_defaults(module_name: str) -> dict[str, Any] | None:
     return defaults
 
 
+# ---------------------------------------------------------------------------------- direct dispatch
+#: Plain-CDR size (and alignment) of the IDL primitive types, by rosidl_parser's names.
+_CDR_PRIMITIVES: dict[str, int] = {
+    "boolean": 1, "octet": 1, "char": 1, "int8": 1, "uint8": 1,
+    "int16": 2, "uint16": 2, "short": 2, "unsigned short": 2,
+    "int32": 4, "uint32": 4, "long": 4, "unsigned long": 4, "float": 4,
+    "int64": 8, "uint64": 8, "long long": 8, "unsigned long long": 8, "double": 8,
+}  # fmt: skip
+#: Node methods that change what the dispatcher routes (it rebuilds its tables after them).
+_STRUCTURE_METHODS = (
+    "create_publisher", "create_subscription", "create_timer", "create_service",
+    "destroy_publisher", "destroy_subscription", "destroy_timer", "destroy_service",
+)  # fmt: skip
+
+
+def _string_end(value: str, offset: int) -> int:
+    """Offset after a CDR string at ``offset``: aligned uint32 length, UTF-8 bytes, NUL."""
+    size = len(value) if value.isascii() else len(value.encode("utf-8"))
+    return ((offset + 3) & -4) + 5 + size
+
+
+@functools.cache
+def _cdr_sizer(msg_class: type) -> Callable[[Any, int], int] | None:
+    """``(message, offset) -> offset after it`` in plain CDR (XCDR1, as rmw_fastrtps writes),
+    or None if the type has a field this does not size (wide strings, long double).
+
+    Offsets count from the start of the payload (after the 4-byte encapsulation header); each
+    primitive is aligned to its size, a string or sequence length to 4, the elements of an
+    empty sequence not at all (Fast CDR writes nothing for them). A structure without fields
+    is one byte (rosidl's ``structure_needs_at_least_one_member``).
+    """
+    from rosidl_parser import definition as idl
+
+    from dmp_handover.nodes._runtime import message_class
+
+    def element(kind: Any) -> Callable[[Any, int], int] | None:
+        if isinstance(kind, idl.BasicType):
+            size = _CDR_PRIMITIVES.get(kind.typename)
+            if size is None:
+                return None
+            return lambda _value, offset: ((offset + size - 1) & -size) + size
+        if isinstance(kind, idl.AbstractString):
+            return _string_end
+        if isinstance(kind, idl.NamespacedType):
+            return _cdr_sizer(message_class("/".join([*kind.namespaces, kind.name])))
+        return None
+
+    def member(kind: Any) -> Callable[[Any, int], int] | None:
+        if not isinstance(kind, idl.AbstractNestedType):
+            return element(kind)
+        counted = isinstance(kind, idl.AbstractSequence)  # a sequence starts with its length
+        if isinstance(kind.value_type, idl.BasicType):
+            size = _CDR_PRIMITIVES.get(kind.value_type.typename)
+            if size is None:
+                return None
+
+            def primitives(value: Any, offset: int) -> int:
+                if counted:
+                    offset = ((offset + 3) & -4) + 4
+                n = len(value)
+                return ((offset + size - 1) & -size) + n * size if n else offset
+
+            return primitives
+        each = element(kind.value_type)
+        if each is None:
+            return None
+
+        def items(value: Any, offset: int) -> int:
+            if counted:
+                offset = ((offset + 3) & -4) + 4
+            for item in value:
+                offset = each(item, offset)
+            return offset
+
+        return items
+
+    names = list(msg_class.get_fields_and_field_types())
+    sizers = [member(kind) for kind in msg_class.SLOT_TYPES]
+    if any(s is None for s in sizers):
+        return None
+    if not names:
+        return lambda _message, offset: offset + 1
+    fields = [(operator.attrgetter(n), s) for n, s in zip(names, sizers, strict=True)]
+
+    def size_of(message: Any, offset: int) -> int:
+        for get, sizer in fields:
+            offset = sizer(get(message), offset)
+        return offset
+
+    return size_of
+
+
+@functools.cache
+def _may_be_oversized(msg_class: type) -> bool:
+    """Whether rmw_fastrtps' size estimate can exceed a message of this type: an empty
+    sequence of 8-byte numbers (its elements aligned although there are none) and a structure
+    without fields (estimated 4 bytes, written as 1) are sized wrong."""
+    from rosidl_parser import definition as idl
+
+    from dmp_handover.nodes._runtime import message_class
+
+    if not msg_class.SLOT_TYPES:
+        return True
+    for kind in msg_class.SLOT_TYPES:
+        value = kind.value_type if isinstance(kind, idl.AbstractNestedType) else kind
+        if isinstance(value, idl.NamespacedType):
+            if _may_be_oversized(message_class("/".join([*value.namespaces, value.name]))):
+                return True
+        elif isinstance(kind, idl.AbstractSequence) and isinstance(value, idl.BasicType):
+            if _CDR_PRIMITIVES.get(value.typename, 8) >= 8:
+                return True
+    return False
+
+
+def serialize_cdr(message: Any) -> bytes:
+    """The CDR bytes of a ROS message as a raw DDS subscription receives them.
+
+    rclpy's ``serialize_message`` gives the same bytes, but its buffer has the length of
+    rmw_fastrtps' size *estimate*, which aligns the elements of an empty sequence of 8-byte
+    numbers as if there were some: a ``JointState`` without efforts comes out 4 bytes too long,
+    which ``rosbags`` refuses ("CDR message size mismatch"). For the types where that can
+    happen, the exact length is computed from the message's fields and the bytes cut to it.
+
+    Raises
+    ------
+    RuntimeError
+        If the computed length exceeds rclpy's buffer (a type this sizing gets wrong).
+    """
+    from rclpy.serialization import serialize_message
+
+    return _exact_cdr(serialize_message(message), message)
+
+
+def _exact_cdr(data: bytes, message: Any) -> bytes:
+    """rclpy's serialisation ``data`` of ``message`` cut to the length of its CDR."""
+    cls = type(message)
+    if not _may_be_oversized(cls):
+        return data
+    sizer = _cdr_sizer(cls)
+    if sizer is None:  # wide strings: rclpy's bytes as they are
+        return data
+    end = 4 + sizer(message, 0)
+    if end > len(data):
+        raise RuntimeError(
+            f"serialize_cdr: {cls.__name__} sized {end} bytes, more than rclpy's {len(data)}"
+        )
+    return data[:end] if end < len(data) else data
+
+
+def _run_callback(callback: Callable[..., Any], *args: Any) -> None:
+    """Call a node callback; a coroutine callback must finish without awaiting anything."""
+    result = callback(*args)
+    if inspect.iscoroutine(result):
+        try:
+            result.send(None)
+        except StopIteration:
+            return
+        result.close()
+        raise RuntimeError(
+            f"callback {getattr(callback, '__qualname__', callback)} awaits: the direct "
+            "dispatcher runs callbacks to completion (use the executor for it)"
+        )
+
+
+class DirectDispatcher:
+    """Run the callbacks of in-process nodes directly, without rclpy's executor or DDS.
+
+    What a ``SingleThreadedExecutor`` over one process's DDS does, with the same order, minus
+    the wait set it builds for every callback (about 330 us; 65 % of a deterministic demo):
+
+    - **Rounds.** A round collects the timers that are ready (on their own clocks) and the
+      subscriptions that hold a message, node by node in the order the nodes were added and,
+      within a node, timers then subscriptions in creation order (the order in which rclpy's
+      executor visits them), and then runs them: a timer is called if still ready, a
+      subscription takes its oldest message. What a round publishes is handled in the next
+      rounds, as a message that arrives after the executor's wait is handled after its next
+      wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do.
+    - **Messages.** ``publish`` of every publisher of the nodes is replaced while the
+      dispatcher runs: a message goes to the queue of every subscription of the nodes on the
+      same topic, of the same type and with a compatible QoS (``rclpy.qos.qos_check_compatible``),
+      kept to that subscription's history depth; nothing goes over DDS. A raw subscription gets
+      the CDR bytes (:func:`serialize_cdr`); a typed one its own copy (those bytes
+      deserialised), so a publisher may refill its message object after ``publish`` as rclpy
+      allows; the nodes' time sources get ``/clock`` messages as they are (they only read them).
+      Bytes published (``bag_replay``) are deserialised for typed subscriptions.
+    - **Services** are called with :meth:`call_service`. Clients, guard conditions and
+      waitables (QoS events) of the nodes are not run, and a callback that takes message info
+      is refused: no node of the package uses them in its graph.
+
+    Subscriptions, timers, publishers and services that the nodes create or destroy while the
+    dispatcher runs are picked up (their ``create_*``/``destroy_*`` methods are watched).
+
+    Parameters
+    ----------
+    nodes : iterable of rclpy.node.Node
+        The nodes, in the order their callbacks run within a round.
+    """
+
+    def __init__(self, nodes: Iterable[Any] = ()) -> None:
+        from rclpy.exceptions import InvalidHandle
+        from rclpy.serialization import deserialize_message, serialize_message
+
+        self._nodes: list[Any] = []
+        self._queues: dict[Any, deque] = {}
+        # per node: ((timer, its handle), ...), ((subscription, its queue), ...)
+        self._plan: tuple[tuple[tuple[tuple[Any, Any], ...], tuple[tuple[Any, deque], ...]], ...]
+        self._plan = ()
+        self._targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        self._hooked: dict[Any, Any] = {}  # publisher -> its node (publish replaced)
+        self._serialize, self._deserialize = serialize_message, deserialize_message
+        self._invalid_handle = InvalidHandle
+        self._generation = 0  # tables rebuilt so many times
+        self._closed = False
+        self.callbacks_run = 0
+        for node in nodes:
+            self.add_node(node)
+
+    @property
+    def nodes(self) -> list[Any]:
+        """The nodes, in round order."""
+        return list(self._nodes)
+
+    def add_node(self, node: Any) -> None:
+        """Dispatch ``node``'s callbacks too (after those of the nodes added before)."""
+        if self._closed:
+            raise RuntimeError("dispatcher closed")
+        if node in self._nodes:
+            return
+        for name in _STRUCTURE_METHODS:
+            setattr(node, name, self._watched(getattr(node, name)))
+        self._nodes.append(node)
+        self._rebuild()  # its publishers publish here from now on
+
+    def _watched(self, method: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(method)
+        def watched(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return method(*args, **kwargs)
+            finally:  # at once: a publisher created in a callback may publish before it returns
+                if not self._closed:
+                    self._rebuild()
+
+        return watched
+
+    # -- routing tables ---------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        from rclpy.qos import HistoryPolicy, QoSCompatibility, qos_check_compatible
+        from rclpy.subscription import Subscription
+        from rclpy.time_source import TimeSource
+
+        self._generation += 1
+        queues: dict[Any, deque] = {}
+        by_topic: dict[str, list[Any]] = {}
+        plan = []
+        for node in self._nodes:
+            subscriptions = []
+            for sub in node.subscriptions:
+                if sub._callback_type is not Subscription.CallbackType.MessageOnly:
+                    raise RuntimeError(
+                        f"{node.get_name()}: the callback of {sub.topic_name} takes message "
+                        "info, which the direct dispatcher does not provide"
+                    )
+                queue = self._queues.get(sub)
+                if queue is None:
+                    qos = sub.qos_profile
+                    keep_all = qos.history == HistoryPolicy.KEEP_ALL
+                    queue = deque(maxlen=None if keep_all else max(1, int(qos.depth)))
+                queues[sub] = queue
+                subscriptions.append((sub, queue))
+                by_topic.setdefault(sub.topic_name, []).append(sub)
+            plan.append((tuple((t, t.handle) for t in node.timers), tuple(subscriptions)))
+        targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        for node in self._nodes:
+            for pub in node.publishers:
+                if pub not in self._hooked:
+                    pub.publish = functools.partial(self._publish, pub)
+                    self._hooked[pub] = node
+                matched = []
+                for sub in by_topic.get(pub.topic_name, ()):
+                    if sub.msg_type is not pub.msg_type:
+                        continue  # DDS matches a topic's endpoints of one type only
+                    compatible, _reason = qos_check_compatible(pub.qos_profile, sub.qos_profile)
+                    if compatible == QoSCompatibility.ERROR:
+                        continue
+                    trusted = isinstance(getattr(sub.callback, "__self__", None), TimeSource)
+                    matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted))
+                targets[pub] = tuple(matched)
+        self._queues, self._plan, self._targets = queues, tuple(plan), targets
+
+    def _publish(self, pub: Any, msg: Any) -> None:
+        if isinstance(msg, pub.msg_type):
+            data = None
+        elif isinstance(msg, bytes):
+            data = msg
+        else:  # as rclpy's Publisher.publish
+            raise TypeError(f"Expected {pub.msg_type}, got {type(msg)}")
+        for queue, raw, msg_type, trusted in self._targets.get(pub, ()):
+            if trusted and data is None:
+                queue.append(msg)
+                continue
+            if data is None:  # the bytes DDS would carry: a snapshot of the message now
+                data = _exact_cdr(self._serialize(msg), msg)
+            queue.append(data if raw else self._deserialize(data, msg_type))
+
+    # -- running --------------------------------------------------------------------------------
+    def spin_round(self) -> int:
+        """Run one round (see the class docstring); return how many callbacks ran."""
+        if self._closed:
+            raise RuntimeError("dispatcher closed")
+        invalid = self._invalid_handle
+        generation = self._generation
+        batch: list[tuple[Any, Any]] = []  # (timer, handle) or (subscription, queue)
+        for timers, subscriptions in self._plan:
+            for timer, handle in timers:
+                try:
+                    if handle.is_timer_ready():
+                        batch.append((timer, handle))
+                except invalid:  # destroyed
+                    continue
+            for sub, queue in subscriptions:
+                if queue:
+                    batch.append((sub, queue))
+        ran = 0
+        for entity, held in batch:
+            if held.__class__ is deque:  # a subscription and its queue
+                if not held or (
+                    generation != self._generation and self._queues.get(entity) is not held
+                ):
+                    continue  # emptied, or its subscription destroyed by an earlier callback
+                _run_callback(entity.callback, held.popleft())
+            else:  # a timer and its handle
+                try:
+                    with held:
+                        if not held.is_timer_ready():  # cancelled meanwhile
+                            continue
+                        held.call_timer()
+                except invalid:
+                    continue
+                _run_callback(entity.callback)
+            ran += 1
+        self.callbacks_run += ran
+        return ran
+
+    def spin_until_idle(self, max_callbacks: int = MAX_CALLBACKS_PER_IDLE) -> int:
+        """Run rounds until one runs nothing; return how many callbacks ran.
+
+        Raises
+        ------
+        RuntimeError
+            If the nodes are still busy after ``max_callbacks`` callbacks.
+        """
+        total = 0
+        while total < max_callbacks:
+            ran = self.spin_round()
+            if ran == 0:
+                return total
+            total += ran
+        raise RuntimeError(f"graph still busy after {max_callbacks} callbacks")
+
+    def call_service(self, name: str, request: Any = None) -> Any:
+        """Call a service of the nodes and run the graph to idle after it; return the response.
+
+        Parameters
+        ----------
+        name : str
+            The service's name; a relative name is taken in the root namespace
+            (``dmp/start`` is ``/dmp/start``).
+        request : optional
+            The request (default: an empty request of the service's type).
+
+        Raises
+        ------
+        InputError
+            If no node offers the service.
+        """
+        wanted = "/" + name.lstrip("/")
+        for node in self._nodes:
+            for srv in node.services:
+                if srv.service_name == wanted:
+                    request = srv.srv_type.Request() if request is None else request
+                    response = srv.callback(request, srv.srv_type.Response())
+                    self.spin_until_idle()
+                    return response
+        raise InputError(f"service {name}: no node of the graph offers it")
+
+    def close(self) -> None:
+        """Give the nodes their own ``publish`` and ``create_*`` methods back; idempotent.
+
+        Messages still queued are dropped; the nodes can then be spun by an executor again.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        for pub in self._hooked:
+            pub.__dict__.pop("publish", None)
+        for node in self._nodes:
+            for name in _STRUCTURE_METHODS:
+                node.__dict__.pop(name, None)
+        self._hooked.clear()
+        self._queues.clear()
+        self._targets = {}
+        self._plan = ()
+
+
 # ---------------------------------------------------------------------------------- in-process
 class Graph:
-    """Nodes of one process in one executor (built by :func:`build_graph`).
+    """Nodes of one process, run by one executor or by a :class:`DirectDispatcher`
+    (built by :func:`build_graph`).
 
     Attributes
     ----------
     nodes : dict
         Node name -> node object.
-    executor : rclpy.executors.SingleThreadedExecutor
+    executor : rclpy.executors.SingleThreadedExecutor or None
+        None when the graph is dispatched directly.
+    dispatcher : DirectDispatcher or None
+        The direct dispatcher (``build_graph(direct=True)``), else None.
     context : rclpy.context.Context
     """
 
-    def __init__(self, context, executor, nodes: dict[str, Any], owns_context: bool) -> None:
+    def __init__(self, context, executor, nodes: dict[str, Any], owns_context: bool,
+                 dispatcher: DirectDispatcher | None = None) -> None:  # fmt: skip
         self.context = context
         self.executor = executor
+        self.dispatcher = dispatcher
         self.nodes = nodes
         self._owns_context = owns_context
         self._closed = False
@@ -262,14 +684,22 @@ class Graph:
             raise InputError(f"graph: no node '{name}' (nodes: {', '.join(self.nodes)})") from None
 
     def add_node(self, node) -> None:
-        """Add a node created with this graph's ``context`` to its executor."""
+        """Add a node created with this graph's ``context`` to its executor (or dispatcher)."""
         self.nodes[node.get_name()] = node
-        self.executor.add_node(node)
+        if self.dispatcher is not None:
+            self.dispatcher.add_node(node)
+        else:
+            self.executor.add_node(node)
 
     def spin_once(self, timeout_s: float | None = 0.0) -> bool:
-        """Run at most one ready callback, waiting up to ``timeout_s``; True if one ran."""
+        """Run at most one ready callback, waiting up to ``timeout_s``; True if one ran.
+
+        Dispatched directly: one round (every callback ready now), without waiting.
+        """
         from rclpy.executors import TimeoutException
 
+        if self.dispatcher is not None:
+            return self.dispatcher.spin_round() > 0
         try:
             handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=timeout_s)
         except TimeoutException:
@@ -291,6 +721,8 @@ class Graph:
         RuntimeError
             If the graph is still busy after ``max_callbacks`` callbacks.
         """
+        if self.dispatcher is not None:
+            return self.dispatcher.spin_until_idle(max_callbacks)
         # rclpy's executor ends each batch of ready callbacks with a TimeoutException when
         # the timeout is 0, even after work: idle is a batch that found nothing ready.
         total = 0
@@ -307,15 +739,19 @@ class Graph:
         """Spin the executor for ``seconds`` of wall-clock time (live operation)."""
         deadline = time.monotonic() + float(seconds)
         while (left := deadline - time.monotonic()) > 0.0:
-            self.spin_once(min(left, 0.1))
+            if not self.spin_once(min(left, 0.1)) and self.dispatcher is not None:
+                time.sleep(min(left, 0.001))  # nothing ready: let the clocks move on
 
     def wait_for_connections(self, timeout_s: float = 10.0) -> bool:
         """Wait until every publisher of the graph sees the graph's subscribers of its topic.
 
         Discovery inside one process is quick but not instantaneous; a deterministic run starts
         only when every connection is up so that no early message is lost. Returns False if
-        some connection is still missing after ``timeout_s`` (wall clock).
+        some connection is still missing after ``timeout_s`` (wall clock). Dispatched
+        directly, nothing goes over DDS: True at once.
         """
+        if self.dispatcher is not None:
+            return True
         expected: dict[str, int] = {}
         for node in self.nodes.values():
             for sub in node.subscriptions:
@@ -331,9 +767,19 @@ class Graph:
             self.spin_once(0.01)
 
     def call_trigger(self, service: str, timeout_s: float = 5.0) -> tuple[bool, str]:
-        """Call a ``std_srvs/Trigger`` service from inside the graph; ``(success, message)``."""
+        """Call a ``std_srvs/Trigger`` service from inside the graph; ``(success, message)``.
+
+        Dispatched directly, the service's callback is called at once and the graph run to
+        idle after it.
+        """
         from std_srvs.srv import Trigger
 
+        if self.dispatcher is not None:
+            try:
+                response = self.dispatcher.call_service(service, Trigger.Request())
+            except InputError:
+                return False, f"service {service} not available"
+            return bool(response.success), str(response.message)
         caller = self._caller()
         client = caller.create_client(Trigger, service)
         try:
@@ -367,10 +813,14 @@ class Graph:
         if self._closed:
             return
         self._closed = True
+        if self.dispatcher is not None:
+            self.dispatcher.close()
         for node in reversed(list(self.nodes.values())):
-            self.executor.remove_node(node)
+            if self.executor is not None:
+                self.executor.remove_node(node)
             node.destroy_node()
-        self.executor.shutdown()
+        if self.executor is not None:
+            self.executor.shutdown()
         if self._owns_context:
             rclpy.try_shutdown(context=self.context)
 
@@ -480,6 +930,7 @@ def build_graph(
     processes: bool = False,
     workdir: Path | None = None,
     isolated: bool = False,
+    direct: bool = False,
 ) -> Graph | ProcessGraph:
     """Create the nodes of a graph configuration.
 
@@ -503,6 +954,10 @@ def build_graph(
         (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` for this context), so that nothing outside can
         publish into the graph or see it. Deterministic runs use it: another ROS process on the
         same domain (a second demo, a test) would otherwise feed its messages in.
+    direct : bool
+        In-process: run the nodes' callbacks with a :class:`DirectDispatcher` (no executor, no
+        DDS between the nodes) instead of a ``SingleThreadedExecutor``. Deterministic runs use
+        it: the same callbacks in the same rounds, without rclpy's wait set.
 
     Returns
     -------
@@ -547,9 +1002,10 @@ def build_graph(
     if owns_context:
         context = Context()
         rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    dispatcher = DirectDispatcher() if direct else None
+    executor = None if direct else SingleThreadedExecutor(context=context)
     created: dict[str, Any] = {}
-    graph = Graph(context, executor, created, owns_context)
+    graph = Graph(context, executor, created, owns_context, dispatcher)
     try:
         for name in selected:
             entry = cfg["nodes"][name]
@@ -563,7 +1019,10 @@ def build_graph(
                 use_global_arguments=False,
             )
             created[name] = node
-            executor.add_node(node)
+            if dispatcher is not None:
+                dispatcher.add_node(node)
+            else:
+                executor.add_node(node)
     except BaseException:
         graph.shutdown()
         raise
@@ -614,7 +1073,6 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
     from dmp_handover.experiment.learn import exchange_time_of, robot_frame_in_mocap
     from dmp_handover.experiment.metrics import smooth_track
     from dmp_handover.kinematics import LwrKinematics
-    from dmp_handover.nodes.bag_replay import bag_topics
     from dmp_handover.perception import detect_onset
     from dmp_handover.recordings import load_recording
     from dmp_handover.transforms import Transform
@@ -645,7 +1103,6 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
     ik = k.inverse_result(start_hand, k.ready_posture(), rotation=rotation)
     onset = detect_onset(receiver.t, receiver.position)
     exchange, _source = exchange_time_of(rec)
-    _topics, first_ns, _last_ns = bag_topics(Path(bag))
     return DemoSetup(
         bag=Path(bag),
         base_in_mocap=base_in_mocap,
@@ -656,7 +1113,7 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
         initial_error_m=float(ik.position_error_m),
         receiver_onset_s=None if onset is None else float(onset),
         exchange_time_s=float(exchange),
-        first_ns=int(first_ns),
+        first_ns=int(rec.start_time_ns),  # the recording clock's zero, as bag_replay's
         has_skeleton=rec.skeleton is not None,
     )
 
@@ -676,30 +1133,38 @@ class RobotRun:
 
 
 def read_robot_run(path: Path, first_ns: int, joint_names: tuple[str, ...]) -> RobotRun:
-    """Read the recorder's bag: stamps (simulated time) on the recording's clock."""
+    """Read the recorder's bag: stamps (simulated time) on the recording's clock.
+
+    The messages are decoded with ``rosbags`` and the ROS 2 Jazzy definitions (a PoseStamped
+    in 6 us against rclpy's 24 us); one they refuse is decoded by rclpy.
+    """
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import deserialize_message
+    from rosbags.serde import SerdeError
     from sensor_msgs.msg import JointState
 
-    from dmp_handover.recordings import iter_raw_messages
+    from dmp_handover.nodes.bag_replay import raw_messages
+    from dmp_handover.recordings.bag import jazzy_typestore
 
+    store = jazzy_typestore()
+    types = {"/joint_states": JointState}
     series: dict[str, tuple[list[float], list[Any]]] = {
         t: ([], []) for t in ("/lwr/ee_pose", "/joint_states", "/dmp/cartesian_setpoint",
                               "/human/hand")
     }  # fmt: skip
-    for raw in iter_raw_messages(path):
-        if raw.topic not in series:
-            continue
+    for raw in raw_messages(path, topics=list(series)):
         times, values = series[raw.topic]
+        try:
+            msg = store.deserialize_cdr(raw.data, raw.msgtype)
+        except (SerdeError, KeyError, ValueError):
+            msg = deserialize_message(raw.data, types.get(raw.topic, PoseStamped))
         if raw.topic == "/joint_states":
-            msg = deserialize_message(raw.data, JointState)
             if list(msg.name) != list(joint_names):
                 index = {n: i for i, n in enumerate(msg.name)}
                 values.append([msg.position[index[n]] for n in joint_names])
             else:
                 values.append(list(msg.position))
         else:
-            msg = deserialize_message(raw.data, PoseStamped)
             p = msg.pose.position
             values.append([p.x, p.y, p.z])
         stamp = msg.header.stamp
@@ -761,16 +1226,17 @@ def run_demo(
     progress: bool = True,
     figures: bool = True,
     quiet: bool = False,
+    dispatch: str = "direct",
 ) -> DemoResult:
     """``dmp-handover demo``: the whole graph over a recording, recorded and evaluated.
 
     The giver's skeleton of the recording goes through ``skeleton_adapter`` to ``dmp_node``,
     whose setpoints drive ``lwr_driver``; ``robot_recorder`` records the robot's topics into
     ``DIR/robot``. The replay is deterministic (simulated time advanced by
-    ``demo.clock_step_s`` per step, every callback run before the next step) so the result does
-    not depend on the machine's speed. Then the robot's tool path is compared with the recorded
-    receiver (CONTRACTS.md section 5) and with ``evaluate``'s path of the same formulation on
-    the same recording.
+    ``demo.clock_step_s`` per step, every callback run before the next step, by a
+    :class:`DirectDispatcher`) so the result does not depend on the machine's speed. Then the
+    robot's tool path is compared with the recorded receiver (CONTRACTS.md section 5) and with
+    ``evaluate``'s path of the same formulation on the same recording.
 
     Parameters
     ----------
@@ -789,6 +1255,10 @@ def run_demo(
         millisecond: measures the control rate the node holds on this machine).
     progress, figures, quiet : bool
         Progress bar on stderr; write the figures; do not print the metrics.
+    dispatch : str
+        Deterministic mode: ``direct`` (default: the nodes' callbacks run by a
+        :class:`DirectDispatcher`, no DDS between them) or ``executor`` (rclpy's
+        ``SingleThreadedExecutor`` over in-process DDS: the same result, about 10x slower).
 
     Returns
     -------
@@ -808,6 +1278,8 @@ def run_demo(
         demo_cfg["start"] = start
     if mode not in ("deterministic", "realtime"):
         raise InputError(f"mode: expected deterministic or realtime, got {mode!r}")
+    if dispatch not in ("direct", "executor"):
+        raise InputError(f"dispatch: expected direct or executor, got {dispatch!r}")
     if demo_cfg.get("start", "receiver_onset") not in ("receiver_onset", "auto"):
         raise InputError(f"demo.start: expected receiver_onset or auto, got {demo_cfg['start']!r}")
     bag = Path(bag) if bag is not None else Path(bundled_recordings()[0])
@@ -831,7 +1303,8 @@ def run_demo(
     names = [n for n in cfg["nodes"] if not (n == "skeleton_adapter" and not setup.has_skeleton)]
     overrides = {k: v for k, v in overrides.items() if v is not None}
     if mode == "deterministic":
-        stats, dmp, label = _run_in_process(cfg, names, overrides, setup, demo_cfg, progress)
+        stats, dmp, label = _run_in_process(cfg, names, overrides, setup, demo_cfg, progress,
+                                            direct=dispatch == "direct")  # fmt: skip
     else:
         stats, dmp, label = _run_processes(cfg, names, overrides, setup, demo_cfg, out_dir)
     wall_s = time.perf_counter() - started_wall
@@ -896,11 +1369,12 @@ def _replay_deterministic(graph: Graph, setup: DemoSetup, demo_cfg: Mapping[str,
     return graph.node("dmp_node").rate.statistics()
 
 
-def _run_in_process(cfg, names, overrides, setup, demo_cfg, progress):
-    """Deterministic mode: one process, one executor, stepped simulated time."""
+def _run_in_process(cfg, names, overrides, setup, demo_cfg, progress, direct=True):
+    """Deterministic mode: one process, stepped simulated time, the callbacks run directly
+    (or by one executor)."""
     from dmp_handover.nodes.dmp_node import formulation_label
 
-    graph = build_graph(cfg, overrides=overrides, nodes=names, isolated=True)
+    graph = build_graph(cfg, overrides=overrides, nodes=names, isolated=True, direct=direct)
     try:
         if not setup.has_skeleton:
             graph.add_node(_mocap_hand_relay(graph.context, setup.base_in_mocap))
@@ -1160,6 +1634,7 @@ __all__ = [
     "NODE_MODULES",
     "DemoResult",
     "DemoSetup",
+    "DirectDispatcher",
     "Graph",
     "ProcessGraph",
     "RobotRun",
@@ -1171,4 +1646,5 @@ __all__ = [
     "node_parameters",
     "read_robot_run",
     "run_demo",
+    "serialize_cdr",
 ]

@@ -245,7 +245,43 @@ def test_demo_robot_stays_within_its_joint_limits(demo):
     assert demo.metrics["results"][0]["dmp_late_cycles"] == 0  # deterministic: never late
 
 
+#: Metrics of the wall clock (they differ between any two runs).
+WALL_FIELDS = {"wall_time_s", "dmp_rate_wall_hz"}
+
+
+@pytest.mark.slow
+def test_demo_is_the_same_through_the_executor(demo, tmp_path):
+    """The deterministic demo dispatched directly (the default) gives the result that rclpy's
+    executor over in-process DDS gives, to the last bit: the tool path, the joints and every
+    metric but the wall-clock ones."""
+    by_executor = run_demo(None, tmp_path, progress=False, figures=False, quiet=True,
+                           dispatch="executor")  # fmt: skip
+    direct, executor = demo.metrics["results"][0], by_executor.metrics["results"][0]
+    assert set(direct) == set(executor)
+    assert {k: v for k, v in direct.items() if k not in WALL_FIELDS} == {
+        k: v for k, v in executor.items() if k not in WALL_FIELDS
+    }
+    for name in demo.run.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(demo.run, name), getattr(by_executor.run, name))
+
+
+@pytest.mark.slow
+def test_demo_robot_bag_holds_exact_cdr(demo):
+    """Every recorded message decodes with rosbags, which checks the CDR length (rclpy's
+    serialize_message pads a JointState without efforts by 4 bytes)."""
+    from dmp_handover.recordings import iter_raw_messages
+    from dmp_handover.recordings.bag import jazzy_typestore
+
+    store = jazzy_typestore()
+    counts: dict[str, int] = {}
+    for raw in iter_raw_messages(demo.out_dir / "robot"):
+        store.deserialize_cdr(raw.data, raw.msgtype)
+        counts[raw.topic] = counts.get(raw.topic, 0) + 1
+    assert counts["/joint_states"] == len(demo.run.t_joints) > 1000
+
+
 def test_demo_refuses_a_missing_bag(tmp_path):
     with pytest.raises(InputError, match="no such recording"):
         run_demo(tmp_path / "nope", tmp_path / "out", progress=False, quiet=True)
-
+    with pytest.raises(InputError, match="dispatch"):
+        run_demo(None, tmp_path / "out", progress=False, quiet=True, dispatch="threads")

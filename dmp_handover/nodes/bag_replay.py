@@ -23,7 +23,9 @@ name resolved in this node's namespace and subject to remapping: ``/body_trackin
 published on ``body_tracking_data`` (``--ros-args -r __ns:=/sim`` gives
 ``/sim/body_tracking_data``; ``-r body_tracking_data:=/kinect/bodies`` renames it). A ``/clock``
 topic in the bag is not replayed (this node publishes its own). Messages are published as the
-recorded bytes (no deserialisation), read with :func:`dmp_handover.recordings.iter_raw_messages`.
+recorded bytes (no deserialisation), read with ``rosbags.rosbag2.Reader``, which needs no message
+definitions for bytes (:func:`dmp_handover.recordings.bag.open_bag`'s ``AnyReader`` reads what it
+does not); the bag is opened once for its topics and the first pass.
 """
 
 from __future__ import annotations
@@ -50,8 +52,7 @@ from dmp_handover.nodes._runtime import (
     parameter_kwargs,
     run_node,
 )
-from dmp_handover.recordings import iter_raw_messages
-from dmp_handover.recordings.bag import open_bag
+from dmp_handover.recordings.bag import RawMessage, open_bag
 
 PARAMETERS = (
     ParameterSpec(
@@ -138,6 +139,90 @@ _CLOCK_TOPIC = "/clock"
 _BAG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
+class _RawBag:
+    """A bag opened for its raw messages: topics, first and last log time, then one pass.
+
+    ``rosbags.rosbag2.Reader`` reads a rosbag2 bag's bytes without the message definitions
+    (about 10 ms for the bundled recording, against 25 ms for opening ``AnyReader``); whatever it
+    cannot open goes through :func:`~dmp_handover.recordings.bag.open_bag`, whose errors name the
+    bag.
+
+    Raises
+    ------
+    RecordingError
+        If ``path`` is not a readable bag or holds no message.
+    """
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.rosbag2 import Reader
+
+        self.path = Path(path)
+        self._context = None
+        try:
+            reader = Reader(self.path)
+            reader.open()
+        except Exception:  # noqa: BLE001 - ROS 1, missing, corrupt: open_bag reads or names it
+            self._context = open_bag(self.path)
+            reader = self._context.__enter__()
+        self._reader = reader
+        try:
+            if reader.message_count == 0:
+                raise RecordingError(f"recording {self.path}: contains no messages")
+            self.topics = {topic: info.msgtype or "" for topic, info in reader.topics.items()}
+            self.first_ns, self.last_ns = int(reader.start_time), int(reader.end_time) - 1
+        except BaseException:
+            self.close()
+            raise
+
+    def messages(self, topics: list[str]) -> Iterator[RawMessage]:
+        """The messages of ``topics`` (those the bag has) in log-time order; the bag is closed
+        at the end.
+
+        Raises
+        ------
+        RecordingError
+            If the bag's data is corrupt (naming the bag and the topics).
+        """
+        wanted = set(topics)
+        connections = [c for c in self._reader.connections if c.topic in wanted]
+        try:
+            for conn, timestamp, data in self._reader.messages(connections=connections):
+                yield RawMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
+        except RecordingError:
+            raise
+        except Exception as err:
+            raise RecordingError(
+                f"recording {self.path}, topics {', '.join(sorted(topics))}: corrupt data "
+                f"({type(err).__name__}: {err})"
+            ) from err
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Close the reader; idempotent."""
+        if self._reader is None:
+            return
+        reader, self._reader = self._reader, None
+        if self._context is not None:
+            self._context.__exit__(None, None, None)
+        else:
+            reader.close()
+
+
+def raw_messages(path: Path, topics: list[str] | None = None) -> Iterator[RawMessage]:
+    """The messages of a bag (of ``topics``, default all; a topic the bag lacks gives none) in
+    log-time order, as ``bag_replay`` reads them: CDR bytes, one opening of the bag, opened (and
+    checked) when this is called and closed when the iteration ends.
+
+    Raises
+    ------
+    RecordingError
+        If ``path`` is not a readable bag, holds no message, or its data is corrupt.
+    """
+    bag = _RawBag(path)
+    return bag.messages(list(bag.topics) if topics is None else list(topics))
+
+
 def bag_topics(path: Path) -> tuple[dict[str, str], int, int]:
     """``({topic: msgtype}, first log time ns, last log time ns)`` of a bag.
 
@@ -146,11 +231,9 @@ def bag_topics(path: Path) -> tuple[dict[str, str], int, int]:
     RecordingError
         If ``path`` is not a readable rosbag2 bag or holds no message.
     """
-    with open_bag(path) as reader:
-        if reader.message_count == 0:
-            raise RecordingError(f"recording {path}: contains no messages")
-        topics = {topic: info.msgtype or "" for topic, info in reader.topics.items()}
-        return topics, int(reader.start_time), int(reader.end_time) - 1
+    bag = _RawBag(path)
+    bag.close()
+    return bag.topics, bag.first_ns, bag.last_ns
 
 
 def _default_bag() -> Path:
@@ -192,30 +275,34 @@ class BagReplay(Node):
         self._deterministic = bool(values["deterministic"])
 
         self.bag_path = Path(values["bag"]) if values["bag"] else _default_bag()
-        available, first_ns, last_ns = bag_topics(self.bag_path)
-        self._topics = self._select_topics(available, [t for t in values["topics"] if t])
-        self.start_time_ns = first_ns + round(values["start_offset"] * 1e9)
-        self.end_time_ns = last_ns
-        if not self._topics:
-            raise RecordingError(f"{self.bag_path}: no topic to replay")
-        if self.start_time_ns > self.end_time_ns:
-            raise RecordingError(
-                f"start_offset: {values['start_offset']} s is beyond the end of {self.bag_path} "
-                f"({(last_ns - first_ns) * 1e-9:.3f} s long)"
-            )
+        opened = _RawBag(self.bag_path)  # its first pass is the replay's (no second opening)
+        try:
+            first_ns, last_ns = opened.first_ns, opened.last_ns
+            self._topics = self._select_topics(opened.topics, [t for t in values["topics"] if t])
+            self.start_time_ns = first_ns + round(values["start_offset"] * 1e9)
+            self.end_time_ns = last_ns
+            if not self._topics:
+                raise RecordingError(f"{self.bag_path}: no topic to replay")
+            if self.start_time_ns > self.end_time_ns:
+                raise RecordingError(
+                    f"start_offset: {values['start_offset']} s is beyond the end of "
+                    f"{self.bag_path} ({(last_ns - first_ns) * 1e-9:.3f} s long)"
+                )
+            self._messages: Iterator[Any] | None = None
+            self._pending: Any = None
+            self._rewind(opened)  # the reader now belongs to self._messages
+        except BaseException:
+            opened.close()
+            raise
+        self.done = False
+        self.loop_count = 0
+        self.published_count = 0
 
         self._bag_publishers = {
             topic: self.create_publisher(message_class(msgtype), topic.lstrip("/"), _BAG_QOS)
             for topic, msgtype in self._topics.items()
         }
         self._clock_publisher = self.create_publisher(ClockMsg, _CLOCK_TOPIC, 10)
-        self._messages: Iterator[Any] | None = None
-        self._pending: Any = None
-        self.sim_time_ns = self.start_time_ns
-        self.done = False
-        self.loop_count = 0
-        self.published_count = 0
-        self._rewind()
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._anchor: tuple[int, int] | None = None  # (steady ns, sim ns) of real-time playback
@@ -260,11 +347,12 @@ class BagReplay(Node):
             playable[topic] = msgtype
         return playable
 
-    def _rewind(self) -> None:
-        """Restart reading at start_offset; simulated time back to the start."""
+    def _rewind(self, opened: _RawBag | None = None) -> None:
+        """Restart reading at start_offset (from ``opened``, else the bag opened again);
+        simulated time back to the start."""
         if self._messages is not None and hasattr(self._messages, "close"):
             self._messages.close()
-        self._messages = iter_raw_messages(self.bag_path, topics=list(self._topics))
+        self._messages = (opened or _RawBag(self.bag_path)).messages(list(self._topics))
         self._pending = None
         self.sim_time_ns = self.start_time_ns
         for raw in self._messages:

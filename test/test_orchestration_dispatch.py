@@ -1,0 +1,410 @@
+"""The direct dispatcher of deterministic runs: rounds, message passing, timers on simulated
+time, services, and results equal to rclpy's executor (issue 7, docs/performance.md #10-#12)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Int32, String
+
+from dmp_handover.errors import InputError
+from dmp_handover.orchestration import DirectDispatcher, build_graph, serialize_cdr
+
+pytestmark = pytest.mark.ros
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+@pytest.fixture
+def context():
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def make(context):
+    """``make(name, **node kwargs)``: a node in ``context``, destroyed at teardown."""
+    nodes = []
+
+    def factory(name, **kwargs):
+        node = Node(name, context=context, **kwargs)
+        nodes.append(node)
+        return node
+
+    yield factory
+    for node in reversed(nodes):
+        node.destroy_node()
+
+
+def _sim_time():
+    return [Parameter("use_sim_time", value=True)]
+
+
+# ---------------------------------------------------------------------------------- rounds
+def test_a_round_runs_what_is_ready_node_by_node_and_defers_what_it_publishes(make):
+    """Nodes in the order added, one message per subscription per round, and what a round
+    publishes handled in the next round (as after the executor's next wait)."""
+    log = []
+    source = make("source")
+    a, b = make("a"), make("b")
+    x = source.create_publisher(Int32, "x", RELIABLE)
+    y = a.create_publisher(Int32, "y", RELIABLE)
+
+    def a_on_x(msg):
+        log.append(("a", "x", msg.data))
+        y.publish(Int32(data=10 * msg.data))
+
+    a.create_subscription(Int32, "x", a_on_x, RELIABLE)
+    b.create_subscription(Int32, "x", lambda m: log.append(("b", "x", m.data)), RELIABLE)
+    b.create_subscription(Int32, "y", lambda m: log.append(("b", "y", m.data)), RELIABLE)
+    dispatcher = DirectDispatcher([source, a, b])
+    try:
+        x.publish(Int32(data=1))
+        x.publish(Int32(data=2))
+        rounds = []
+        while (ran := dispatcher.spin_round()) > 0:
+            rounds.append(list(log))
+            log.clear()
+            assert ran == len(rounds[-1])
+        assert rounds == [
+            [("a", "x", 1), ("b", "x", 1)],
+            [("a", "x", 2), ("b", "x", 2), ("b", "y", 10)],
+            [("b", "y", 20)],
+        ]
+    finally:
+        dispatcher.close()
+
+
+def test_within_a_node_timers_run_before_subscriptions(make):
+    log = []
+    node = make("node")
+    pub = node.create_publisher(Int32, "z", RELIABLE)
+    node.create_subscription(Int32, "z", lambda m: log.append("subscription"), RELIABLE)
+    steady = Clock(clock_type=ClockType.STEADY_TIME)
+    timer = node.create_timer(0.001, lambda: log.append("timer"), clock=steady)
+    dispatcher = DirectDispatcher([node])
+    try:
+        time.sleep(0.005)  # the steady timer is due
+        pub.publish(Int32(data=1))
+        assert dispatcher.spin_round() == 2
+        assert log == ["timer", "subscription"]
+        timer.cancel()
+        time.sleep(0.005)
+        assert dispatcher.spin_round() == 0  # a cancelled timer is not ready
+    finally:
+        dispatcher.close()
+
+
+def _timer_firings(clock_pub, dispatcher_or_graph, node, steps: int, step_ns: int) -> list[int]:
+    fired = []
+    node.create_timer(0.005, lambda: fired.append(node.get_clock().now().nanoseconds))
+    for k in range(1, steps + 1):
+        sec, nanosec = divmod(k * step_ns, 1_000_000_000)
+        clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
+        dispatcher_or_graph.spin_until_idle()
+    return fired
+
+
+def test_timers_fire_when_simulated_time_reaches_them(make):
+    """A 5 ms timer on a /clock stepped by 2 ms fires at the first step at or past each due
+    time, and sees that step's time (the time source runs a round before it)."""
+    replay = make("replay")
+    clock_pub = replay.create_publisher(ClockMsg, "/clock", 10)
+    node = make("timed", parameter_overrides=_sim_time())
+    dispatcher = DirectDispatcher([replay, node])
+    try:
+        fired = _timer_firings(clock_pub, dispatcher, node, steps=15, step_ns=2_000_000)
+    finally:
+        dispatcher.close()
+    assert fired == [t * 1_000_000 for t in (6, 10, 16, 20, 26, 30)]
+
+
+def test_timer_firings_equal_the_executors(context, make):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from dmp_handover.orchestration import Graph
+
+    replay = make("replay")
+    clock_pub = replay.create_publisher(ClockMsg, "/clock", 10)
+    node = make("timed", parameter_overrides=_sim_time())
+    executor = SingleThreadedExecutor(context=context)
+    graph = Graph(context, executor, {"replay": replay, "timed": node}, owns_context=False)
+    for n in (replay, node):
+        executor.add_node(n)
+    deadline = time.monotonic() + 10.0
+    while clock_pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        graph.spin_once(0.01)
+    try:
+        by_executor = _timer_firings(clock_pub, graph, node, steps=15, step_ns=2_000_000)
+    finally:
+        executor.shutdown()
+    other = make("timed_direct", parameter_overrides=_sim_time())
+    replay2 = make("replay_direct")
+    clock2 = replay2.create_publisher(ClockMsg, "/clock", 10)
+    dispatcher = DirectDispatcher([replay2, other])
+    try:
+        direct = _timer_firings(clock2, dispatcher, other, steps=15, step_ns=2_000_000)
+    finally:
+        dispatcher.close()
+    assert by_executor == direct
+
+
+# ---------------------------------------------------------------------------------- messages
+def test_qos_history_depth_and_compatibility_are_kept(make):
+    got_keep2, got_reliable = [], []
+    pub_node, sub_node = make("pub"), make("sub")
+    reliable = pub_node.create_publisher(Int32, "r", RELIABLE)
+    best_effort = pub_node.create_publisher(Int32, "b", BEST_EFFORT)
+    sub_node.create_subscription(
+        Int32, "r", lambda m: got_keep2.append(m.data),
+        QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE),
+    )  # fmt: skip
+    sub_node.create_subscription(Int32, "b", lambda m: got_reliable.append(m.data), RELIABLE)
+    dispatcher = DirectDispatcher([pub_node, sub_node])
+    try:
+        for k in range(5):
+            reliable.publish(Int32(data=k))
+            best_effort.publish(Int32(data=k))
+        dispatcher.spin_until_idle()
+    finally:
+        dispatcher.close()
+    assert got_keep2 == [3, 4]  # keep-last 2: the oldest dropped
+    assert got_reliable == []  # best effort to reliable: no match in DDS, none here
+
+
+def test_raw_subscriptions_get_cdr_typed_ones_a_copy_made_at_publish(make):
+    from rclpy.serialization import deserialize_message
+
+    raw, typed = [], []
+    pub_node, sub_node = make("pub"), make("sub")
+    pub = pub_node.create_publisher(String, "s", RELIABLE)
+    sub_node.create_subscription(String, "s", raw.append, RELIABLE, raw=True)
+    sub_node.create_subscription(String, "s", typed.append, RELIABLE)
+    dispatcher = DirectDispatcher([pub_node, sub_node])
+    try:
+        msg = String(data="first")
+        pub.publish(msg)
+        msg.data = "refilled after publish"  # allowed by rclpy: the message was copied
+        pub.publish(b"\x00\x01\x00\x00\x04\x00\x00\x00raw\x00")  # CDR bytes published
+        dispatcher.spin_until_idle()
+    finally:
+        dispatcher.close()
+    assert raw[0] == serialize_cdr(String(data="first")) and isinstance(raw[0], bytes)
+    assert deserialize_message(raw[1], String).data == "raw"
+    assert [m.data for m in typed] == ["first", "raw"]
+    assert typed[0] is not msg
+
+
+def test_wrong_type_is_refused_like_rclpy(make):
+    node = make("node")
+    pub = node.create_publisher(String, "s", RELIABLE)
+    dispatcher = DirectDispatcher([node])
+    try:
+        assert "publish" in pub.__dict__
+        with pytest.raises(TypeError, match="Expected"):
+            pub.publish(Int32(data=1))
+    finally:
+        dispatcher.close()
+    assert "publish" not in pub.__dict__  # rclpy's publish back
+
+
+def test_entities_created_while_dispatching_are_picked_up(make):
+    got = []
+    node = make("node")
+    pub = node.create_publisher(Int32, "early", RELIABLE)
+    dispatcher = DirectDispatcher([node])
+    try:
+
+        def on_early(msg):
+            late_pub = node.create_publisher(Int32, "late", RELIABLE)  # published at once
+            late_pub.publish(Int32(data=msg.data + 1))
+
+        node.create_subscription(Int32, "early", on_early, RELIABLE)
+        node.create_subscription(Int32, "late", lambda m: got.append(m.data), RELIABLE)
+        pub.publish(Int32(data=41))
+        dispatcher.spin_until_idle()
+    finally:
+        dispatcher.close()
+    assert got == [42]
+
+
+def test_services_are_called_and_their_effects_handled(make):
+    from std_srvs.srv import Trigger
+
+    got = []
+    node = make("node")
+    out = node.create_publisher(Int32, "started", RELIABLE)
+    node.create_subscription(Int32, "started", lambda m: got.append(m.data), RELIABLE)
+
+    def on_start(request, response):
+        out.publish(Int32(data=7))
+        response.success, response.message = True, "started"
+        return response
+
+    node.create_service(Trigger, "dmp/start", on_start)
+    dispatcher = DirectDispatcher([node])
+    try:
+        response = dispatcher.call_service("dmp/start")
+        assert (response.success, response.message) == (True, "started")
+        assert got == [7]  # run to idle after the call
+        with pytest.raises(InputError, match="no node"):
+            dispatcher.call_service("dmp/nothing")
+    finally:
+        dispatcher.close()
+
+
+def test_runaway_graph_is_reported(make):
+    node = make("node")
+    pub = node.create_publisher(Int32, "loop", RELIABLE)
+    node.create_subscription(Int32, "loop", lambda m: pub.publish(m), RELIABLE)
+    dispatcher = DirectDispatcher([node])
+    try:
+        pub.publish(Int32(data=1))
+        with pytest.raises(RuntimeError, match="still busy"):
+            dispatcher.spin_until_idle(max_callbacks=100)
+    finally:
+        dispatcher.close()
+
+
+# ---------------------------------------------------------------------------------- CDR bytes
+def _cdr_cases():
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Empty, Float64MultiArray, Int64MultiArray, UInt8MultiArray
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    names = [f"lwr_a{i}_joint" for i in range(7)]
+    return [
+        String(data="ab"), String(data="\u00e9t\u00e9"), Empty(), UInt8MultiArray(data=[1, 2, 3]),
+        Float64MultiArray(data=[]), Float64MultiArray(data=[1.0]), Int64MultiArray(data=[]),
+        JointState(name=names, position=[0.1] * 7, velocity=[0.2] * 7), JointState(),
+        JointTrajectory(joint_names=names, points=[JointTrajectoryPoint(
+            positions=[0.1] * 7, velocities=[0.0] * 7,
+            time_from_start=Duration(nanosec=2_000_000))]),
+        MarkerArray(markers=[Marker(ns="ab", text="x"), Marker(ns="abc")]),
+        ClockMsg(), PoseStamped(), PoseWithCovarianceStamped(),
+    ]  # fmt: skip
+
+
+def test_serialize_cdr_gives_the_bytes_dds_delivers(context, make):
+    """Length as DDS carries it (rclpy's serialize_message pads some types), readable by
+    rosbags, and the same message back."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from dmp_handover.nodes._runtime import message_class
+    from dmp_handover.recordings.bag import jazzy_typestore
+
+    node = make("cdr")
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    store = jazzy_typestore()
+    oversized = 0
+    try:
+        for i, msg in enumerate(_cdr_cases()):
+            received = []
+            pub = node.create_publisher(type(msg), f"cdr{i}", RELIABLE)
+            node.create_subscription(type(msg), f"cdr{i}", received.append, RELIABLE, raw=True)
+            deadline = time.monotonic() + 10.0
+            while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.01)
+            pub.publish(msg)
+            while not received and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.01)
+            ours = serialize_cdr(msg)
+            name = type(msg).__name__
+            assert len(ours) == len(received[0]), name
+            oversized += len(serialize_message(msg)) > len(ours)
+            assert deserialize_message(ours, type(msg)) == msg, name
+            msgtype = f"{type(msg).__module__.split('.')[0]}/msg/{name}"
+            assert message_class(msgtype) is type(msg)
+            store.deserialize_cdr(ours, msgtype)  # rosbags checks the length
+    finally:
+        executor.shutdown()
+    assert oversized >= 3  # the cases include what rclpy mis-sizes (else this tests nothing)
+
+
+# ---------------------------------------------------------------------------------- the graph
+def _demo_like_overrides(tmp_path):
+    from dmp_handover.recordings import bundled_recordings
+
+    return {
+        "bag_replay": {"bag": str(bundled_recordings()[0]), "deterministic": True,
+                       "autoplay": False, "clock_step": 0.002, "delay_s": 0.0},
+        "dmp_node": {"auto_start": False},
+        "robot_recorder": {"output": str(tmp_path / "robot")},
+    }  # fmt: skip
+
+
+def _replay(graph, steps: int, start_step: int):
+    """Setpoints of ``steps`` deterministic steps (dmp/start after ``start_step``) and the
+    recorder's bag read back."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from dmp_handover.kinematics import LwrKinematics
+    from dmp_handover.orchestration import read_robot_run
+
+    trace = []
+    graph.node("lwr_driver").create_subscription(
+        JointTrajectory, "lwr/joint_trajectory",
+        lambda m: trace.append(list(m.points[0].positions)), 100,
+    )  # fmt: skip
+    assert graph.wait_for_connections(10.0)
+    replay = graph.node("bag_replay")
+    for k in range(steps):
+        assert replay.step()
+        graph.spin_until_idle()
+        if k == start_step:
+            ok, message = graph.call_trigger("dmp/start")
+            assert ok, message
+    recorder = graph.node("robot_recorder")
+    recorder.close()
+    run = read_robot_run(recorder.output, replay.start_time_ns, LwrKinematics().joint_names)
+    return np.array(trace), run
+
+
+def test_direct_dispatch_gives_the_executors_results_bit_for_bit(tmp_path):
+    """The same steps through rclpy's executor (over in-process DDS) and through the direct
+    dispatcher: the same setpoints and the same recorded robot, to the last bit."""
+    results = {}
+    for direct in (False, True):
+        overrides = _demo_like_overrides(tmp_path / str(direct))
+        with build_graph(overrides=overrides, isolated=True, direct=direct) as graph:
+            assert (graph.dispatcher is not None) is direct
+            # 1.2 s of the recording, dmp/start after 0.9 s (about when the receiver moves)
+            results[direct] = _replay(graph, steps=600, start_step=450)
+    (trace_a, run_a), (trace_b, run_b) = results[False], results[True]
+    assert len(trace_a) > 50  # the arm was commanded
+    np.testing.assert_array_equal(trace_a, trace_b)
+    for name in run_a.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(run_a, name), getattr(run_b, name), err_msg=name)
+    assert len(run_a.t_joints) == 600  # a joint state every step, the first step's included
+
+
+def test_bag_replay_reads_the_bytes_the_bag_holds():
+    from dmp_handover.nodes.bag_replay import bag_topics, raw_messages
+    from dmp_handover.recordings import bundled_recordings, iter_raw_messages, read_topics
+
+    bag = bundled_recordings()[0]
+    ours = [(m.topic, m.msgtype, m.timestamp_ns, m.data) for m in raw_messages(bag)]
+    reference = [(m.topic, m.msgtype, m.timestamp_ns, m.data) for m in iter_raw_messages(bag)]
+    assert ours == reference
+    topics, first_ns, last_ns = bag_topics(bag)
+    assert topics == read_topics(bag)
+    assert (first_ns, last_ns) == (reference[0][2], reference[-1][2])
