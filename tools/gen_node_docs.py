@@ -189,6 +189,7 @@ def describe_nodes(executables: Iterable[str] = NODES) -> list[NodeDoc]:
     """Every documented node, each instantiated in its turn in one private context."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     import rclpy
+    import rclpy.logging
     from rclpy.context import Context
 
     context = Context()
