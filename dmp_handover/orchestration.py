@@ -1436,8 +1436,14 @@ def _run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     future = None
     try:
         _wait_for_nodes(watcher, graphs[0], cfg, timeout_s)
-        graphs.append(build_graph(cfg, overrides=overrides, processes=True, workdir=logs,
-                                  nodes=["bag_replay"]))  # fmt: skip
+        # the recording plays once every node on simulated time (and this watcher) has
+        # matched /clock: a node discovered late would miss the start (on a loaded machine a
+        # driver that had no clock yet at the receiver's onset had published no joint state)
+        replay = dict(overrides.get("bag_replay", {}))
+        replay["clock_subscribers"] = len([n for n in names if n != "bag_replay"]) + 1
+        replay.setdefault("discovery_timeout_s", timeout_s)
+        graphs.append(build_graph(cfg, overrides={**overrides, "bag_replay": replay},
+                                  processes=True, workdir=logs, nodes=["bag_replay"]))  # fmt: skip
         deadline = time.monotonic() + timeout_s + (last_ns - setup.first_ns) * 1e-9
         while now_ns[0] < last_ns:
             if time.monotonic() > deadline or not all(

@@ -285,3 +285,18 @@ def test_demo_refuses_a_missing_bag(tmp_path):
         run_demo(tmp_path / "nope", tmp_path / "out", progress=False, quiet=True)
     with pytest.raises(InputError, match="dispatch"):
         run_demo(None, tmp_path / "out", progress=False, quiet=True, dispatch="threads")
+
+
+@pytest.mark.slow
+def test_realtime_demo_starts_at_the_receivers_onset(tmp_path):
+    """``demo --realtime``: one process per node on the wall clock. The recording plays once
+    every node on simulated time has matched /clock, so the start at the receiver's onset finds
+    the driver's joint states (on a loaded machine a late-discovered driver had none yet and
+    dmp/start was refused). Timing is the machine's: only the start and the stream are judged."""
+    result = run_demo(None, tmp_path / "rt", mode="realtime", progress=False, figures=False,
+                      quiet=True)  # fmt: skip
+    row = result.metrics["results"][0]
+    assert row["mode"] == "realtime"
+    # the motion starts within a few control periods of the recorded onset (node clock)
+    assert abs(row["motion_start_s"] - row["receiver_onset_s"]) < 0.05, row
+    assert row["dmp_cycles"] > 0 and len(result.run.t_joints) > 100

@@ -109,6 +109,23 @@ PARAMETERS = (
         read_only=True,
     ),
     ParameterSpec(
+        "clock_subscribers",
+        0,
+        "real-time mode: after delay_s, also wait until /clock has this many subscribers "
+        "(the nodes on simulated time), at most discovery_timeout_s; 0 = do not wait",
+        low=0,
+        high=1000,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "discovery_timeout_s",
+        30.0,
+        "longest wait for clock_subscribers before playing anyway (with a warning), s",
+        low=0.0,
+        high=600.0,
+        read_only=True,
+    ),
+    ParameterSpec(
         "autoplay",
         True,
         "play by itself; false = the in-process caller drives it (step() / play())",
@@ -312,6 +329,9 @@ class BagReplay(Node):
         self._last_step_wall = 0.0  # wall time of the last synced step; 0 = none yet
         self._clock_period_s = float(values["clock_period_s"])
         self._delay_s = float(values["delay_s"])
+        self._clock_subscribers = int(values["clock_subscribers"])
+        self._playing_started = False  # real time: past the delay and the discovery wait
+        self._discovery_timeout_s = float(values["discovery_timeout_s"])
         self._timer = None
         if self._deterministic and self._sync_topic:
             self._ensure_sync_subscription()
@@ -460,9 +480,20 @@ class BagReplay(Node):
                 self._timer.cancel()
             self.get_logger().info(f"finished replaying {self.bag_path}")
             return
-        if time.monotonic() - self._started_wall < self._delay_s:
+        waited = time.monotonic() - self._started_wall
+        if waited < self._delay_s:
             return
         if not self._deterministic:
+            if self._clock_subscribers and not self._playing_started:
+                found = self._clock_publisher.get_subscription_count()
+                if found < self._clock_subscribers:
+                    if waited < self._delay_s + self._discovery_timeout_s:
+                        return
+                    self.get_logger().warning(
+                        f"/clock has {found} of {self._clock_subscribers} subscribers after "
+                        f"{waited:.1f} s: playing anyway"
+                    )
+            self._playing_started = True
             self._real_time_tick()
         elif not self._sync_topic:
             self.step()
