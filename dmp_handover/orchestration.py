@@ -1393,6 +1393,11 @@ _RATE_LINE = re.compile(
 )
 
 
+#: Real-time demo: how long (s of the recording) past the receiver's onset dmp/start may be
+#: asked again when it is refused (an input of a node on a loaded machine not fresh yet).
+START_GRACE_S = 1.0
+
+
 def _run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     """Real-time mode: one process per node, the recording played at its own speed.
 
@@ -1445,19 +1450,25 @@ def _run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
         graphs.append(build_graph(cfg, overrides={**overrides, "bag_replay": replay},
                                   processes=True, workdir=logs, nodes=["bag_replay"]))  # fmt: skip
         deadline = time.monotonic() + timeout_s + (last_ns - setup.first_ns) * 1e-9
-        while now_ns[0] < last_ns:
+        started = start_ns is None
+        refusal = ""
+        while now_ns[0] < last_ns or not started:
             if time.monotonic() > deadline or not all(
                 alive for g in graphs for alive in g.running().values()
             ):
                 raise RuntimeError(f"real-time demo did not complete (logs in {logs})")
             executor.spin_once(timeout_sec=0.01)
-            if start_ns is not None and future is None and now_ns[0] >= start_ns:
+            if started or now_ns[0] < start_ns:
+                continue
+            if future is None:
                 future = client.call_async(Trigger.Request())
-        if future is not None:
-            executor.spin_until_future_complete(future, timeout_sec=5.0)
-            if not (future.done() and future.result().success):
-                reason = future.result().message if future.done() else "no answer"
-                raise RuntimeError(f"dmp/start refused at the receiver's onset: {reason}")
+            elif future.done():
+                reply = future.result()
+                started, refusal, future = reply.success, reply.message, None
+                # refused because an input is not fresh yet (a node of a loaded machine a
+                # little late): ask again until START_GRACE_S of recording past the onset
+                if not started and now_ns[0] > start_ns + START_GRACE_S * 1e9:
+                    raise RuntimeError(f"dmp/start refused at the receiver's onset: {refusal}")
     finally:
         for g in reversed(graphs):
             g.shutdown()

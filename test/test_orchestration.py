@@ -12,6 +12,7 @@ import yaml
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration import (
     NODE_MODULES,
+    START_GRACE_S,
     build_graph,
     load_graph_config,
     node_class,
@@ -297,6 +298,8 @@ def test_realtime_demo_starts_at_the_receivers_onset(tmp_path):
                       quiet=True)  # fmt: skip
     row = result.metrics["results"][0]
     assert row["mode"] == "realtime"
-    # the motion starts within a few control periods of the recorded onset (node clock)
-    assert abs(row["motion_start_s"] - row["receiver_onset_s"]) < 0.05, row
+    # the motion starts at the recorded onset, or within the grace for a node a little late
+    # (node clock); before the fix it never started on a loaded machine
+    delay = row["motion_start_s"] - row["receiver_onset_s"]
+    assert -0.01 < delay <= START_GRACE_S + 0.01, row
     assert row["dmp_cycles"] > 0 and len(result.run.t_joints) > 100

@@ -142,6 +142,10 @@ def save_dmp(dmp: DMP, path: Path) -> Path:
     return path
 
 
+#: libyaml's safe loader where PyYAML has it (10x faster on a DMP file), else the Python one.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def load_dmp(path: Path) -> DMP:
     """Read a DMP YAML file.
 
@@ -161,7 +165,7 @@ def load_dmp(path: Path) -> DMP:
             "YAML that DMP.save or `dmp-handover learn` writes"
         ) from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         at = f" at line {where.line + 1}" if where is not None else ""
