@@ -47,3 +47,16 @@ def ros():
         node.destroy_node()
     executor.shutdown()
     rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def ros_context():
+    """A private rclpy context, shut down at teardown (for tests that make their own nodes
+    and executors)."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)

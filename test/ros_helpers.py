@@ -50,3 +50,25 @@ def sigint_after_log(command, ready_text, env=None):
             os.killpg(proc.pid, signal.SIGINT)
             proc.wait(timeout=HANG_GUARD_S)
     return proc.returncode, "".join(lines) + output
+
+
+def replay_setpoints(graph, steps, start_step):
+    """The joint setpoints (array, one row a setpoint) of ``steps`` deterministic replay steps
+    of an in-process demo ``graph``, ``dmp/start`` called after step ``start_step``."""
+    import numpy as np
+    from trajectory_msgs.msg import JointTrajectory
+
+    trace = []
+    graph.node("lwr_driver").create_subscription(
+        JointTrajectory, "lwr/joint_trajectory",
+        lambda m: trace.append(list(m.points[0].positions)), 100,
+    )  # fmt: skip
+    assert graph.wait_for_connections(10.0)
+    replay = graph.node("bag_replay")
+    for k in range(steps):
+        assert replay.step()
+        graph.spin_until_idle()
+        if k == start_step:
+            ok, message = graph.call_trigger("dmp/start")
+            assert ok, message
+    return np.array(trace)

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from ros_helpers import replay_setpoints
 
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration import (
@@ -87,28 +88,6 @@ def _demo_like_overrides(tmp_path, clock_step=0.002):
     }  # fmt: skip
 
 
-def _joint_trace(graph, steps: int, start_step: int) -> np.ndarray:
-    """The joint setpoints of ``steps`` deterministic steps, dmp/start after ``start_step``."""
-    from trajectory_msgs.msg import JointTrajectory
-
-    trace = []
-    probe = graph.node("lwr_driver")
-    sub = probe.create_subscription(
-        JointTrajectory, "lwr/joint_trajectory",
-        lambda m: trace.append(list(m.points[0].positions)), 100,
-    )  # fmt: skip
-    assert graph.wait_for_connections(10.0)
-    replay = graph.node("bag_replay")
-    for k in range(steps):
-        assert replay.step()
-        graph.spin_until_idle()
-        if k == start_step:
-            ok, message = graph.call_trigger("dmp/start")
-            assert ok, message
-    probe.destroy_subscription(sub)
-    return np.array(trace)
-
-
 def test_in_process_graph_is_deterministic_on_stepped_time(tmp_path):
     """Two runs of the same steps give the same setpoints, bit for bit: nothing depends on the
     wall clock or on the machine's speed."""
@@ -118,7 +97,7 @@ def test_in_process_graph_is_deterministic_on_stepped_time(tmp_path):
         with build_graph(overrides=overrides, isolated=True) as graph:
             assert set(graph.nodes) >= set(NODE_MODULES)
             # 1.2 s of the recording, dmp/start after 0.9 s (about when the receiver moves)
-            traces.append(_joint_trace(graph, steps=600, start_step=450))
+            traces.append(replay_setpoints(graph, steps=600, start_step=450))
     assert len(traces[0]) > 50  # the arm was commanded
     np.testing.assert_array_equal(traces[0], traces[1])
 

@@ -12,6 +12,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import replay_setpoints
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Int32, String
 
@@ -25,23 +26,12 @@ BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 @pytest.fixture
-def context():
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
-@pytest.fixture
-def make(context):
-    """``make(name, **node kwargs)``: a node in ``context``, destroyed at teardown."""
+def make(ros_context):
+    """``make(name, **node kwargs)``: a node in ``ros_context``, destroyed at teardown."""
     nodes = []
 
     def factory(name, **kwargs):
-        node = Node(name, context=context, **kwargs)
+        node = Node(name, context=ros_context, **kwargs)
         nodes.append(node)
         return node
 
@@ -133,7 +123,7 @@ def test_timers_fire_when_simulated_time_reaches_them(make):
     assert fired == [t * 1_000_000 for t in (6, 10, 16, 20, 26, 30)]
 
 
-def test_timer_firings_equal_the_executors(context, make):
+def test_timer_firings_equal_the_executors(ros_context, make):
     from rclpy.executors import SingleThreadedExecutor
 
     from dmp_handover.orchestration import Graph
@@ -141,8 +131,8 @@ def test_timer_firings_equal_the_executors(context, make):
     replay = make("replay")
     clock_pub = replay.create_publisher(ClockMsg, "/clock", 10)
     node = make("timed", parameter_overrides=_sim_time())
-    executor = SingleThreadedExecutor(context=context)
-    graph = Graph(context, executor, {"replay": replay, "timed": node}, owns_context=False)
+    executor = SingleThreadedExecutor(context=ros_context)
+    graph = Graph(ros_context, executor, {"replay": replay, "timed": node}, owns_context=False)
     for n in (replay, node):
         executor.add_node(n)
     deadline = time.monotonic() + 10.0
@@ -302,7 +292,7 @@ def _cdr_cases():
     ]  # fmt: skip
 
 
-def test_serialize_cdr_gives_the_bytes_dds_delivers(context, make):
+def test_serialize_cdr_gives_the_bytes_dds_delivers(ros_context, make):
     """Length as DDS carries it (rclpy's serialize_message pads some types), readable by
     rosbags, and the same message back."""
     from rclpy.executors import SingleThreadedExecutor
@@ -312,7 +302,7 @@ def test_serialize_cdr_gives_the_bytes_dds_delivers(context, make):
     from dmp_handover.recordings.bag import jazzy_typestore
 
     node = make("cdr")
-    executor = SingleThreadedExecutor(context=context)
+    executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     store = jazzy_typestore()
     oversized = 0
@@ -355,28 +345,15 @@ def _demo_like_overrides(tmp_path):
 def _replay(graph, steps: int, start_step: int):
     """Setpoints of ``steps`` deterministic steps (dmp/start after ``start_step``) and the
     recorder's bag read back."""
-    from trajectory_msgs.msg import JointTrajectory
-
     from dmp_handover.kinematics import LwrKinematics
     from dmp_handover.orchestration import read_robot_run
 
-    trace = []
-    graph.node("lwr_driver").create_subscription(
-        JointTrajectory, "lwr/joint_trajectory",
-        lambda m: trace.append(list(m.points[0].positions)), 100,
-    )  # fmt: skip
-    assert graph.wait_for_connections(10.0)
+    trace = replay_setpoints(graph, steps, start_step)
     replay = graph.node("bag_replay")
-    for k in range(steps):
-        assert replay.step()
-        graph.spin_until_idle()
-        if k == start_step:
-            ok, message = graph.call_trigger("dmp/start")
-            assert ok, message
     recorder = graph.node("robot_recorder")
     recorder.close()
     run = read_robot_run(recorder.output, replay.start_time_ns, LwrKinematics().joint_names)
-    return np.array(trace), run
+    return trace, run
 
 
 def test_direct_dispatch_gives_the_executors_results_bit_for_bit(tmp_path):

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording_helpers import mocap_pose
 
 from dmp_handover.errors import RecordingError
 from dmp_handover.recordings import (
@@ -51,18 +52,6 @@ def decodes(monkeypatch) -> list[Path]:
     return seen
 
 
-def _pose(stamp_ns: int, x: float, frame: str = "mocap"):
-    t = STORE.types
-    sec, nsec = divmod(stamp_ns, 10**9)
-    return t["geometry_msgs/msg/PoseStamped"](
-        header=t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame
-        ),
-        pose=t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=x, y=0.0, z=1.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-        ),
-    )
 
 
 def _small_bag(path: Path, x: float = 0.0, subjects=contract.SUBJECTS, **kwargs) -> Path:
@@ -70,7 +59,8 @@ def _small_bag(path: Path, x: float = 0.0, subjects=contract.SUBJECTS, **kwargs)
         for subject in subjects:
             for k in range(5):
                 stamp = T0 + k * 10_000_000
-                writer.write(contract.mocap_topic(subject, "hand"), stamp + 1000, _pose(stamp, x))
+                topic = contract.mocap_topic(subject, "hand")
+                writer.write(topic, stamp + 1000, mocap_pose(stamp, x))
     return path
 
 
@@ -282,7 +272,7 @@ def test_required_samples_are_checked_on_a_hit(cache_dir, tmp_path):
     path = tmp_path / "silent_receiver"
     with RecordingWriter(path) as writer:
         writer.add_connection("/mocap/receiver/hand", contract.POSE_STAMPED)
-        writer.write("/mocap/giver/hand", T0, _pose(T0, 0.0))
+        writer.write("/mocap/giver/hand", T0, mocap_pose(T0, 0.0))
     load_recording(path, required=[("giver", "hand")])  # cached
     with pytest.raises(RecordingError, match=r"silent_receiver.*/mocap/receiver/hand.*no messages"):
         load_recording(path)
@@ -291,8 +281,8 @@ def test_required_samples_are_checked_on_a_hit(cache_dir, tmp_path):
 def test_a_bag_that_fails_is_not_cached(cache_dir, tmp_path):
     path = tmp_path / "wrong_frame"
     with RecordingWriter(path) as writer:
-        writer.write("/mocap/giver/hand", T0, _pose(T0, 0.0, frame="world"))
-        writer.write("/mocap/receiver/hand", T0, _pose(T0, 0.0))
+        writer.write("/mocap/giver/hand", T0, mocap_pose(T0, 0.0, frame="world"))
+        writer.write("/mocap/receiver/hand", T0, mocap_pose(T0, 0.0))
     for _ in range(2):
         with pytest.raises(RecordingError, match=r"/mocap/giver/hand.*'world'"):
             load_recording(path)
@@ -325,7 +315,7 @@ def test_jazzy_types_are_recognised():
 
 
 def _raw_poses(frames: list[str]) -> tuple[list[int], list[bytes], list]:
-    messages = [_pose(T0 + 7 * k, 0.1 * k - 0.3, frame) for k, frame in enumerate(frames)]
+    messages = [mocap_pose(T0 + 7 * k, 0.1 * k - 0.3, frame) for k, frame in enumerate(frames)]
     messages[1].pose.position.y = float("nan")
     messages[2].header.stamp.sec = -3  # int32 stamps keep their sign
     blobs = [bytes(STORE.serialize_cdr(m, contract.POSE_STAMPED)) for m in messages]

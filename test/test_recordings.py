@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording_helpers import mocap_pose
 
 from dmp_handover.errors import RecordingError
 from dmp_handover.recordings import (
@@ -53,18 +54,6 @@ def recording(bag):
     return load_recording(bag)
 
 
-def _pose(stamp_ns: int, x: float, frame: str = "mocap"):
-    t = STORE.types
-    sec, nsec = divmod(stamp_ns, 10**9)
-    return t["geometry_msgs/msg/PoseStamped"](
-        header=t["std_msgs/msg/Header"](
-            stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame
-        ),
-        pose=t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=x, y=0.0, z=1.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-        ),
-    )
 
 
 def _small_bag(path: Path, topics=("giver", "receiver"), n: int = 5, **kwargs) -> Path:
@@ -73,7 +62,7 @@ def _small_bag(path: Path, topics=("giver", "receiver"), n: int = 5, **kwargs) -
             for k in range(n):
                 stamp = T0 + k * 10_000_000
                 writer.write(
-                    contract.mocap_topic(subject, "hand"), stamp + 1000, _pose(stamp, 0.1 * k)
+                    contract.mocap_topic(subject, "hand"), stamp + 1000, mocap_pose(stamp, 0.1 * k)
                 )
     return path
 
@@ -226,7 +215,7 @@ def test_writer_refuses_bad_use(tmp_path):
         with pytest.raises(ValueError, match="declared already"):
             writer.add_connection("/x", "std_msgs/msg/String")
         with pytest.raises(ValueError, match="carries std_msgs/msg/String"):
-            writer.write("/x", 1, _pose(1, 0.0))
+            writer.write("/x", 1, mocap_pose(1, 0.0))
         with pytest.raises(ValueError, match="timestamp_ns"):
             writer.write("/x", -1, b"\x00\x01\x00\x00")
         with pytest.raises(TypeError, match="raw=True"):
@@ -312,7 +301,7 @@ def test_stamps_out_of_order_are_sorted(tmp_path):
             for k in (2, 0, 1, 1):  # a repeated stamp keeps its first sample
                 stamp = T0 + k * 10_000_000
                 writer.write(
-                    contract.mocap_topic(subject, "hand"), T0 + 10**8, _pose(stamp, float(k))
+                    contract.mocap_topic(subject, "hand"), T0 + 10**8, mocap_pose(stamp, float(k))
                 )
     track = load_recording(path).marker("giver", "hand")
     np.testing.assert_array_equal(track.position[:, 0], [0.0, 1.0, 2.0])
@@ -344,7 +333,7 @@ def test_wrong_type_names_bag_and_topic(tmp_path):
     path = tmp_path / "wrong_type"
     with RecordingWriter(path) as writer:
         writer.write("/mocap/giver/hand", T0, STORE.types[contract.STRING](data="x"))
-        writer.write("/mocap/receiver/hand", T0, _pose(T0, 0.0))
+        writer.write("/mocap/receiver/hand", T0, mocap_pose(T0, 0.0))
     with pytest.raises(RecordingError, match=r"wrong_type.*/mocap/giver/hand.*PoseStamped"):
         load_recording(path)
 
@@ -352,8 +341,8 @@ def test_wrong_type_names_bag_and_topic(tmp_path):
 def test_wrong_frame_names_topic(tmp_path):
     path = tmp_path / "wrong_frame"
     with RecordingWriter(path) as writer:
-        writer.write("/mocap/giver/hand", T0, _pose(T0, 0.0, frame="world"))
-        writer.write("/mocap/receiver/hand", T0, _pose(T0, 0.0))
+        writer.write("/mocap/giver/hand", T0, mocap_pose(T0, 0.0, frame="world"))
+        writer.write("/mocap/receiver/hand", T0, mocap_pose(T0, 0.0))
     with pytest.raises(RecordingError, match=r"/mocap/giver/hand.*'world'"):
         load_recording(path)
 
@@ -373,7 +362,7 @@ def test_required_topic_without_messages(tmp_path):
     path = tmp_path / "silent_receiver"
     with RecordingWriter(path) as writer:
         writer.add_connection("/mocap/receiver/hand", contract.POSE_STAMPED)
-        writer.write("/mocap/giver/hand", T0, _pose(T0, 0.0))
+        writer.write("/mocap/giver/hand", T0, mocap_pose(T0, 0.0))
     with pytest.raises(RecordingError, match=r"silent_receiver.*/mocap/receiver/hand.*no messages"):
         load_recording(path)
 
@@ -406,7 +395,7 @@ def test_bad_info_names_the_info_topic(tmp_path):
     with RecordingWriter(tmp_path / "bad_info2") as writer:
         writer.write(contract.INFO_TOPIC, T0, STORE.types[contract.STRING](data="{not json"))
         for subject in contract.SUBJECTS:
-            writer.write(contract.mocap_topic(subject, "hand"), T0 + 1, _pose(T0, 0.0))
+            writer.write(contract.mocap_topic(subject, "hand"), T0 + 1, mocap_pose(T0, 0.0))
     with pytest.raises(RecordingError, match=r"bad_info2.*/experiment/info.*not JSON"):
         load_recording(tmp_path / "bad_info2")
 

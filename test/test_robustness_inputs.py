@@ -18,9 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from dmp_handover import cli
@@ -252,14 +250,6 @@ def test_stale_joint_states_refuse_a_start_and_stop_the_motion_saying_so(capfd):
 
 
 # ---------------------------------------------------------------------------------- parameters
-@pytest.fixture
-def ros_context():
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
 @pytest.mark.parametrize(
     ("name", "value", "reason"),
     [

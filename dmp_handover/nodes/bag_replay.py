@@ -52,7 +52,7 @@ from dmp_handover.nodes._runtime import (
     parameter_kwargs,
     run_node,
 )
-from dmp_handover.recordings.bag import RawMessage, open_bag
+from dmp_handover.recordings.bag import RawMessage, iterate_connections, open_bag
 
 PARAMETERS = (
     ParameterSpec(
@@ -203,15 +203,7 @@ class _RawBag:
         wanted = set(topics)
         connections = [c for c in self._reader.connections if c.topic in wanted]
         try:
-            for conn, timestamp, data in self._reader.messages(connections=connections):
-                yield RawMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
-        except RecordingError:
-            raise
-        except Exception as err:
-            raise RecordingError(
-                f"recording {self.path}, topics {', '.join(sorted(topics))}: corrupt data "
-                f"({type(err).__name__}: {err})"
-            ) from err
+            yield from iterate_connections(self._reader, self.path, connections, topics)
         finally:
             self.close()
 

@@ -306,9 +306,12 @@ def read_topics(path: str | Path) -> dict[str, str]:
         return topics
 
 
-def _iterate(
-    reader: AnyReader, path: Path, connections: list[Any], topics: Collection[str]
+def iterate_connections(
+    reader: Any, path: Path, connections: list[Any], topics: Collection[str]
 ) -> Iterator[RawMessage]:
+    """The raw messages of ``connections`` of an open rosbags reader (``AnyReader`` or
+    ``rosbag2.Reader``), log-time order; a corrupt chunk is a RecordingError naming the bag
+    and ``topics``."""
     try:
         for conn, timestamp, data in reader.messages(connections=connections):
             yield RawMessage(conn.topic, conn.msgtype, int(timestamp), bytes(data))
@@ -364,7 +367,7 @@ def iter_raw_messages(
 
     def generate() -> Iterator[RawMessage]:
         try:
-            yield from _iterate(reader, path, connections, wanted)
+            yield from iterate_connections(reader, path, connections, wanted)
         finally:
             context.__exit__(None, None, None)
 
@@ -420,6 +423,7 @@ def copy_recording(
                         f"{_describe(source)}, topic {conn.topic}: type {conn.msgtype} differs "
                         "from ROS 2 Jazzy and has no .msg definition to copy"
                     )
-            for message in _iterate(reader, source, connections, {c.topic for c in connections}):
+            for message in iterate_connections(reader, source, connections,
+                                               {c.topic for c in connections}):
                 writer.write(message.topic, message.timestamp_ns, message.data)
     return destination
