@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -134,6 +135,16 @@ def _band_half_width(centres: NDArray[np.float64], widths: NDArray[np.float64]) 
     significant = exponent > reference[:, None] - 60.0
     distance = np.abs(np.arange(n) - nearest[:, None])
     return int(np.max(np.where(significant, distance, 0)))
+
+
+@lru_cache(maxsize=64)
+def gaussian_basis(n_basis: int, alpha: float) -> GaussianBasis:
+    """The :class:`GaussianBasis` of ``n_basis`` and ``alpha``, made once (its centres,
+    widths and band are computed at construction) and read-only, so that it can be shared."""
+    basis = GaussianBasis(n_basis, alpha)
+    basis.centres.flags.writeable = False
+    basis.widths.flags.writeable = False
+    return basis
 
 
 def forcing_shape(

@@ -39,6 +39,9 @@ def uniform_resample(t: Array, y: Array) -> tuple[Array, Array]:
     y_uniform : ndarray, shape (M, d)
     """
     dt = np.diff(t)
+    shortest, longest = float(dt.min()), float(dt.max())
+    if longest - shortest <= _UNIFORM_RTOL * shortest:  # implies the test below: no median
+        return t, y
     step = float(np.median(dt))
     if np.all(np.abs(dt - step) <= _UNIFORM_RTOL * step):
         return t, y

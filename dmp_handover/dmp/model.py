@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dmp_handover.dmp.basis import GaussianBasis, forcing_shape
+from dmp_handover.dmp.basis import GaussianBasis, forcing_shape, gaussian_basis
 from dmp_handover.dmp.formulations import FORMULATIONS, Coefficients, rhs_split
 from dmp_handover.dmp.integrator import DMPIntegrator, backward_difference, integrate, rk4_maps
 from dmp_handover.dmp.learning import demonstration_derivatives, fit_forcing_weights
@@ -236,8 +236,9 @@ class DMP:
 
     @cached_property
     def basis(self) -> GaussianBasis:
-        """The Gaussian basis functions of the forcing term (eq 3), made once per DMP."""
-        return GaussianBasis(self.n_basis, self.alpha)
+        """The Gaussian basis functions of the forcing term (eq 3), shared by the DMPs with
+        the same ``n_basis`` and ``alpha``."""
+        return gaussian_basis(self.n_basis, self.alpha)
 
     def _goal_weight(self, time: Array) -> Array:
         """Weight of the goal attractor w_g (eq 9 × Fig 4) at times (n,), shape (n, d)."""
@@ -491,8 +492,12 @@ def _check_demonstration(t: ArrayLike, y: ArrayLike) -> tuple[Array, Array, bool
     if len(t_arr) < 2:
         raise ValueError("t must hold at least 2 samples")
     intervals = np.diff(t_arr)
-    tight = intervals < _MIN_INTERVAL_RATIO * np.median(intervals)
-    if np.any(tight):
+    # none is tight if the shortest is above the ratio of the longest (the median's bound)
+    tight = (
+        intervals < _MIN_INTERVAL_RATIO * np.median(intervals)
+        if intervals.min() < _MIN_INTERVAL_RATIO * intervals.max() else None
+    )  # fmt: skip
+    if tight is not None and np.any(tight):
         k = int(np.flatnonzero(tight)[0])
         raise ValueError(
             f"t: samples {k} and {k + 1} are {intervals[k]:.3g} s apart, less than "
