@@ -12,9 +12,11 @@ inputs :math:`u = (g, \tau\dot g, x_0, 1)`:
 
 so one classical Runge-Kutta step (4th order, coefficients evaluated in closed form at
 :math:`t, t + h/2, t + h`) is an affine map :math:`z_{k+1} = \Phi_k z_k + \Gamma_k u_k`.
-Those maps depend on time only; they are computed vectorised (for a rollout, or in chunks for
-the online integrator at a fixed control period) and applied by a scalar kernel that both
-:meth:`DMP.rollout` and :meth:`DMPIntegrator.step` share, so the two agree to round-off.
+Those maps depend on time only; they are computed vectorised (for a rollout, once per control
+period for the online integrator's table, or in chunks past it) and applied by the same
+arithmetic in both places: :meth:`DMP.rollout` as one banded forward substitution per dimension
+(LAPACK), :meth:`DMPIntegrator.step` as a straight-line scalar kernel, so the two agree to
+round-off.
 
 Accuracy (the convergence test in ``test/test_dmp_integration.py``): the global error is
 :math:`O(h^4)`; for the handover DMPs (K up to 1000, tau about 1 s) it is below 1e-8 of the
