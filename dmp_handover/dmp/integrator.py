@@ -353,7 +353,9 @@ class DMPIntegrator:
         dt : float
             Step length (s), > 0.
         goal : array_like, shape (d,)
-            The goal during this step (the latest observation of the partner's hand).
+            The goal during this step (the latest observation of the partner's hand). A
+            float ndarray of shape (d,) takes the fast path; other forms are checked and
+            converted first (about 1 µs more).
         goal_velocity : array_like, shape (d,), optional
             Goal velocity dg/dt in m/s (units of x per second) for the term of eq 11. None:
             backward difference of this goal and the previous step's goal over the previous
