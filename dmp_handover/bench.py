@@ -246,30 +246,23 @@ def _section_live(s: BenchSettings, results: dict, data) -> None:
     }
 
 
+def _speed_result(out: dict) -> dict:
+    """A pipeline's speed over real time: the median run, and the slowest in the p99 column."""
+    speed = out["speed_x"]
+    return {"median": speed["median"], "p99": speed["min"], "unit": "x",
+            "p99_is": "slowest run", **out}  # fmt: skip
+
+
 def _section_evaluate(s: BenchSettings, results: dict, data) -> None:
     from dmp_handover.benchmarks import pipelines
 
-    out = pipelines.bench_evaluate(s.evaluate_repeats)
-    results["evaluate_speed_x"] = {
-        "median": out["speed_x"]["median"],
-        "p99": out["speed_x"]["min"],
-        "unit": "x",
-        "p99_is": "slowest run",
-        **out,
-    }
+    results["evaluate_speed_x"] = _speed_result(pipelines.bench_evaluate(s.evaluate_repeats))
 
 
 def _section_demo(s: BenchSettings, results: dict, data) -> None:
     from dmp_handover.benchmarks import pipelines
 
-    out = pipelines.bench_demo(s.demo_repeats)
-    results["demo_speed_x"] = {
-        "median": out["speed_x"]["median"],
-        "p99": out["speed_x"]["min"],
-        "unit": "x",
-        "p99_is": "slowest run",
-        **out,
-    }
+    results["demo_speed_x"] = _speed_result(pipelines.bench_demo(s.demo_repeats))
 
 
 def _section_rss(s: BenchSettings, results: dict, data) -> None:

@@ -396,6 +396,36 @@ def _exact_cdr(data: bytes, message: Any) -> bytes:
     return data[:end] if end < len(data) else data
 
 
+def run_until_idle(batch: Callable[[], int], max_callbacks: int = MAX_CALLBACKS_PER_IDLE) -> int:
+    """Run ``batch()`` (it runs what is ready and returns how many callbacks that was) until a
+    batch runs none; return the callbacks run in all.
+
+    Raises
+    ------
+    RuntimeError
+        If the graph is still busy after ``max_callbacks`` callbacks.
+    """
+    total = 0
+    while total < max_callbacks:
+        ran = batch()
+        if ran == 0:
+            return total
+        total += ran
+    raise RuntimeError(f"graph still busy after {max_callbacks} callbacks")
+
+
+def executor_batch(spin_once: Callable[[float], bool]) -> int:
+    """One batch of an rclpy executor: ``spin_once(0.0)`` until it finds nothing ready.
+
+    rclpy's executor ends each batch of ready callbacks with a TimeoutException when the
+    timeout is 0, even after work: idle is a batch that found nothing ready.
+    """
+    ran = 0
+    while spin_once(0.0):
+        ran += 1
+    return ran
+
+
 def _run_callback(callback: Callable[..., Any], *args: Any) -> None:
     """Call a node callback; a coroutine callback must finish without awaiting anything."""
     result = callback(*args)
@@ -598,13 +628,7 @@ class DirectDispatcher:
         RuntimeError
             If the nodes are still busy after ``max_callbacks`` callbacks.
         """
-        total = 0
-        while total < max_callbacks:
-            ran = self.spin_round()
-            if ran == 0:
-                return total
-            total += ran
-        raise RuntimeError(f"graph still busy after {max_callbacks} callbacks")
+        return run_until_idle(self.spin_round, max_callbacks)
 
     def call_service(self, name: str, request: Any = None) -> Any:
         """Call a service of the nodes and run the graph to idle after it; return the response.
@@ -723,17 +747,7 @@ class Graph:
         """
         if self.dispatcher is not None:
             return self.dispatcher.spin_until_idle(max_callbacks)
-        # rclpy's executor ends each batch of ready callbacks with a TimeoutException when
-        # the timeout is 0, even after work: idle is a batch that found nothing ready.
-        total = 0
-        while total < max_callbacks:
-            ran = 0
-            while self.spin_once(0.0):
-                ran += 1
-            if ran == 0:
-                return total
-            total += ran
-        raise RuntimeError(f"graph still busy after {max_callbacks} callbacks")
+        return run_until_idle(lambda: executor_batch(self.spin_once), max_callbacks)
 
     def spin_for(self, seconds: float) -> None:
         """Spin the executor for ``seconds`` of wall-clock time (live operation)."""

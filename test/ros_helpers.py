@@ -1,8 +1,11 @@
 """Helpers the in-process ROS tests share (the ``ros`` fixture itself is in conftest.py)."""
 
+import importlib.util
 import sys
 import time
 from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
 
 HANG_GUARD_S = 20.0  # only to fail instead of hanging; never a timing assertion
 
@@ -72,3 +75,16 @@ def replay_setpoints(graph, steps, start_step):
             ok, message = graph.call_trigger("dmp/start")
             assert ok, message
     return np.array(trace)
+
+
+def load_tool(name):
+    """The module of ``tools/<name>.py`` (the tools are scripts, not package modules),
+    imported once per test process."""
+    module_name = f"dmp_handover_{name}"  # the name tools/soak.py gives stress.py too
+    if module_name in sys.modules:
+        return sys.modules[module_name]
+    spec = importlib.util.spec_from_file_location(module_name, REPO / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module  # dataclasses look their module up here
+    spec.loader.exec_module(module)
+    return module

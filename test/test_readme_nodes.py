@@ -7,28 +7,18 @@ matches, or when a node declares a parameter, topic or service the README does n
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
-from pathlib import Path
 
 import pytest
+from ros_helpers import REPO, load_tool
 
 pytestmark = pytest.mark.ros
 
-REPO = Path(__file__).resolve().parents[1]
 
 
-def _load_generator():
-    path = REPO / "tools" / "gen_node_docs.py"
-    spec = importlib.util.spec_from_file_location("gen_node_docs", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up here
-    spec.loader.exec_module(module)
-    return module
 
 
-gen = _load_generator()
+gen = load_tool("gen_node_docs")
 
 
 @pytest.fixture(scope="module")

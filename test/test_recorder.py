@@ -1,10 +1,6 @@
 """robot_recorder: raw messages into a rosbag2 MCAP bag, on the node clock, closed on demand,
 on destruction and on SIGINT."""
 
-import os
-import signal
-import subprocess
-import time
 
 import pytest
 import rclpy
@@ -12,7 +8,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from ros_helpers import HANG_GUARD_S, executable, spin_until
+from ros_helpers import executable, sigint_after_log, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -127,30 +123,14 @@ def test_refuses_an_existing_output_and_mismatched_types(ros, tmp_path):
 
 def test_sigint_finalises_the_bag(tmp_path):
     out = tmp_path / "sigint"
-    proc = subprocess.Popen(
+    # the ready log comes from the constructor, and sigint_after_log waits a second after it:
+    # SIGINT while constructing cannot close a bag the caller never received
+    status, output = sigint_after_log(
         [*executable("robot_recorder", "dmp_handover.nodes.recorder"),
          "--ros-args", "-p", f"output:={out}"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
+        "recording",
     )  # fmt: skip
-    try:
-        lines = []
-        deadline = time.monotonic() + HANG_GUARD_S
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "recording" in line or not line:
-                break
-        assert any("recording" in line for line in lines), lines
-        time.sleep(1.0)  # let the constructor return and spinning start (SIGINT while
-        # constructing cannot close a bag the caller never received)
-        os.killpg(proc.pid, signal.SIGINT)
-        output, _ = proc.communicate(timeout=HANG_GUARD_S)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=HANG_GUARD_S)
-    assert proc.returncode == 0
-    assert "Traceback" not in "".join(lines) + output
+    assert status == 0
+    assert "Traceback" not in output
     assert (out / "metadata.yaml").exists()
     assert read_topics(out) == {"/" + t: m for t, m in ROBOT_TOPICS.items()}

@@ -12,7 +12,6 @@ away from the measured posture.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import signal
@@ -23,24 +22,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_helpers import load_tool
 
 from dmp_handover.nodes.dmp_node import State
 
 pytestmark = pytest.mark.ros
 
-REPO = Path(__file__).resolve().parents[1]
 
 
-def _load_stress():
-    path = REPO / "tools" / "stress.py"
-    spec = importlib.util.spec_from_file_location("dmp_handover_stress", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up here
-    spec.loader.exec_module(module)
-    return module
 
 
-stress = _load_stress()
+stress = load_tool("stress")
 PERIOD_S = stress.PERIOD_NS * 1e-9
 HAND = np.array([0.55, 0.15, -0.3])  # a handover target in lwr_base (workspace, reachable)
 #: Convergence of the arm on a still hand: the DMP (tau 0.69 s) has converged to well under a

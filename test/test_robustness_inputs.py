@@ -10,16 +10,15 @@ setpoint goes through ``SetpointMonitor`` (robot model, ``config/safety.yaml``).
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 from rclpy.parameter import Parameter
+from ros_helpers import load_tool
 
 from dmp_handover import cli
 from dmp_handover.dmp import DMP
@@ -30,19 +29,11 @@ from dmp_handover.resources import config_file
 
 pytestmark = pytest.mark.ros
 
-REPO = Path(__file__).resolve().parents[1]
 
 
-def _load_stress():
-    path = REPO / "tools" / "stress.py"
-    spec = importlib.util.spec_from_file_location("dmp_handover_stress", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up here
-    spec.loader.exec_module(module)
-    return module
 
 
-stress = _load_stress()
+stress = load_tool("stress")
 JOINTS = list(stress.JOINT_NAMES)
 HAND = np.array([0.55, 0.15, -0.3])  # a handover target in lwr_base (workspace, reachable)
 #: The DMP (tau 0.69 s) has converged to well under a millimetre 1.5 s after its start; 5 mm

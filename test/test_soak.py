@@ -22,31 +22,20 @@ machine of its own).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
+from ros_helpers import load_tool
 
 # In the default run (35 s); `pytest -m soak` runs it alone.
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.soak]
 
-REPO = Path(__file__).resolve().parents[1]
 SOAK_S = 30.0
 IN_FLIGHT = 10  # setpoints dmp_node may count but not deliver at SIGINT (its queue depth)
 
 
-def _load_soak():
-    path = REPO / "tools" / "soak.py"
-    spec = importlib.util.spec_from_file_location("dmp_handover_soak", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_soak_at_500_hz_with_a_moving_goal():
-    soak = _load_soak()
+    soak = load_tool("soak")
     report = soak.run_soak(SOAK_S)
     report.judge_timing = False  # stalls and bursts are the machine's: reported in the table
     print(report.table())  # the figures, in the test log (-s or on failure)

@@ -115,8 +115,6 @@ class SoakReport:
 
     seconds: float
     monitor: dict[str, Any] = field(default_factory=dict)
-    setpoints: int = 0
-    periods_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     rss_mb: list[tuple[float, float]] = field(default_factory=list)  # (t s, MB)
     node_cycles: int | None = None
     cpu_fraction: dict[str, float] = field(default_factory=dict)  # of one core, per node
@@ -125,12 +123,23 @@ class SoakReport:
     held: int = 0  # times dmp_node logged "holding:"
     #: this process's own scheduling gaps longer than MACHINE_GAP_S: (start, end) ns, wall clock
     harness_gaps_ns: list[tuple[int, int]] = field(default_factory=list)
+    #: stamps of the setpoints received, in arrival order
     stamps_ns: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     end_ns: int = 0  # wall clock when the soak ended (before SIGINT)
     lost_in_transport: int = 0  # setpoints DDS reported lost to this checker
     judge_timing: bool = True  # False: stalls and bursts reported, not judged
     niceness: int = 0  # of the node processes
     max_growth_mb: float = 5.0
+
+    @property
+    def setpoints(self) -> int:
+        """Setpoints received."""
+        return len(self.stamps_ns)
+
+    @property
+    def periods_s(self) -> np.ndarray:
+        """The periods between consecutive setpoints (s, dmp_node's clock)."""
+        return np.diff(self.stamps_ns) * 1e-9
 
     @property
     def machine_stalled(self) -> np.ndarray:
@@ -345,7 +354,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
     monitor = stress.make_monitor(rebase_tolerance=2e-3)
     monitor._gap = np.full(7, np.inf)
     namespace = f"/soak_{os.getpid()}"
-    stamps: list[int] = []
+    setpoint_stamps: list[int] = []
     with tempfile.TemporaryDirectory(prefix="dmp_soak_") as tmp:
         workdir = Path(tmp)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -362,7 +371,6 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
         # states stamped up to it are measured: a restart is matched with the state the node
         # started from whatever order the two queues were taken in.
         joint_names = list(stress.JOINT_NAMES)
-        setpoint_stamps: list[int] = stamps
         setpoint_values = array("d")  # 14 per setpoint: positions, velocities
         state_stamps: list[int] = []
         state_values = array("d")  # 7 per state
@@ -391,18 +399,19 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
             values = np.frombuffer(setpoint_values, dtype=float).reshape(-1, 14)
             state_order = np.argsort(np.asarray(state_stamps, dtype=np.int64), kind="stable")
             point_order = np.argsort(np.asarray(setpoint_stamps, dtype=np.int64), kind="stable")
+            def check(j: int) -> None:
+                velocities = values[j, 7:] if np.all(np.isfinite(values[j, 7:])) else ()
+                monitor.check(values[j, :7], velocities, setpoint_stamps[j])
+
             k = 0
             for i in state_order:
                 stamp_ns = state_stamps[i]
                 monitor.measured(joint_names, states[i], stamp_ns)
                 while k < len(point_order) and setpoint_stamps[point_order[k]] <= stamp_ns:
-                    j = point_order[k]
-                    velocities = values[j, 7:] if np.all(np.isfinite(values[j, 7:])) else ()
-                    monitor.check(values[j, :7], velocities, setpoint_stamps[j])
+                    check(point_order[k])
                     k += 1
             for j in point_order[k:]:
-                velocities = values[j, 7:] if np.all(np.isfinite(values[j, 7:])) else ()
-                monitor.check(values[j, :7], velocities, setpoint_stamps[j])
+                check(j)
 
         try:
             # deep queues: a starved checker falls behind (by up to 20 s) but misses nothing
@@ -477,11 +486,11 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
         finally:
             report.exit_codes = graph.shutdown()
             # what the nodes sent before they ended, still queued here, is checked too
-            received, quiet_until = len(stamps), time.monotonic() + 0.3
+            received, quiet_until = len(setpoint_stamps), time.monotonic() + 0.3
             while time.monotonic() < quiet_until:
                 executor.spin_once(timeout_sec=0.05)
-                if len(stamps) > received:
-                    received, quiet_until = len(stamps), time.monotonic() + 0.3
+                if len(setpoint_stamps) > received:
+                    received, quiet_until = len(setpoint_stamps), time.monotonic() + 0.3
             check_all()
             report.lost_in_transport = lost[0]
             executor.shutdown()
@@ -489,9 +498,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
             rclpy.shutdown(context=context)
             logs = {name: path.read_text() for name, path in graph.logs.items()}
     report.monitor = monitor.summary()
-    report.setpoints = len(stamps)
-    report.stamps_ns = np.array(stamps, dtype=np.int64)
-    report.periods_s = np.diff(report.stamps_ns) * 1e-9
+    report.stamps_ns = np.array(setpoint_stamps, dtype=np.int64)
     report.tracebacks = sum(text.count("Traceback") for text in logs.values())
     found = re.findall(r"control loop: (\d+) cycles", logs.get("dmp_node", ""))
     report.node_cycles = int(found[-1]) if found else None

@@ -489,15 +489,9 @@ class SimGraph:
 
     def spin_until_idle(self, max_callbacks: int = 100_000) -> int:
         """Run callbacks until a batch finds none ready (every message published is handled)."""
-        total = 0
-        while total < max_callbacks:
-            ran = 0
-            while self.spin_once(0.0):
-                ran += 1
-            if ran == 0:
-                return total
-            total += ran
-        raise RuntimeError(f"graph still busy after {max_callbacks} callbacks")
+        from dmp_handover.orchestration import executor_batch, run_until_idle
+
+        return run_until_idle(lambda: executor_batch(self.spin_once), max_callbacks)
 
     def close(self) -> None:
         """Destroy the nodes and shut the context down (idempotent)."""

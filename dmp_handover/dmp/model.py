@@ -492,12 +492,11 @@ def _check_demonstration(t: ArrayLike, y: ArrayLike) -> tuple[Array, Array, bool
     if len(t_arr) < 2:
         raise ValueError("t must hold at least 2 samples")
     intervals = np.diff(t_arr)
-    # none is tight if the shortest is above the ratio of the longest (the median's bound)
-    tight = (
-        intervals < _MIN_INTERVAL_RATIO * np.median(intervals)
-        if intervals.min() < _MIN_INTERVAL_RATIO * intervals.max() else None
-    )  # fmt: skip
-    if tight is not None and np.any(tight):
+    # none is tight if the shortest is above the ratio of the longest (the median's bound):
+    # then the median is not needed
+    if intervals.min() < _MIN_INTERVAL_RATIO * intervals.max() and np.any(
+        tight := intervals < _MIN_INTERVAL_RATIO * np.median(intervals)
+    ):
         k = int(np.flatnonzero(tight)[0])
         raise ValueError(
             f"t: samples {k} and {k + 1} are {intervals[k]:.3g} s apart, less than "
