@@ -5,20 +5,24 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# every installed distribution pinned, transitive ones too (`make lock` regenerates them)
+LOCK       := constraints/runtime.txt
+BENCH_LOCK := constraints/bench.txt
+BUILD_LOCK := constraints/build.txt
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: demo test lint bench bench-quick bench-deps figures evaluate bags dmp-default colcon stress soak clean
+.PHONY: demo test lint bench bench-quick bench-deps figures evaluate bags dmp-default colcon stress soak lock clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "make: $(PYTHON) not found (need Python 3.11; set PYTHON=...)"; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): $(BIN)/python requirements.txt setup.py package.xml
-	$(BIN)/python -m pip install --upgrade pip
-	$(BIN)/python -m pip install -r requirements.txt
+$(STAMP): $(BIN)/python requirements.txt $(LOCK) setup.py package.xml
+	$(BIN)/python -m pip install -c $(LOCK) pip
+	$(BIN)/python -m pip install -r requirements.txt -c $(LOCK)
 	$(BIN)/python -m pip install --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
@@ -47,8 +51,9 @@ dmp-default: $(STAMP)
 
 # benchmark peers (movement_primitives, pydmps) and profilers: not runtime dependencies
 BENCH_STAMP := $(VENV)/.installed-bench
-$(BENCH_STAMP): $(STAMP) requirements-bench.txt
-	$(BIN)/python -m pip install -r requirements-bench.txt
+$(BENCH_STAMP): $(STAMP) requirements-bench.txt $(BENCH_LOCK) $(BUILD_LOCK)
+	$(BIN)/python -m pip install -r requirements-bench.txt -c $(BENCH_LOCK) \
+		--build-constraint $(BUILD_LOCK)
 	touch $(BENCH_STAMP)
 
 bench-deps: $(BENCH_STAMP)
@@ -72,6 +77,11 @@ soak: $(STAMP)
 # the ROS user's path: colcon build into ./build ./install
 colcon: $(STAMP)
 	. $(BIN)/activate && colcon build --symlink-install
+
+# re-pin constraints/*.txt from requirements*.txt against today's registry (scratch venvs);
+# then `make test` in a fresh clone and commit the requirements and constraints together
+lock:
+	$(PYTHON) tools/lock.py --python $(PYTHON)
 
 clean:
 	rm -rf build install log out .pytest_cache

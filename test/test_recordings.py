@@ -20,6 +20,7 @@ from dmp_handover.recordings import (
     load_recording,
     read_bag_index,
     read_topics,
+    recording_differences,
 )
 from dmp_handover.recordings.azure_kinect import HAND_RIGHT, JOINT_COUNT, split_marker_id
 from dmp_handover.recordings.bag import jazzy_typestore
@@ -204,6 +205,27 @@ def test_writer_accepts_raw_cdr_with_a_type_name(tmp_path):
         ).iter_decoded_messages()
     assert list(decoded.name) == ["lwr_a1_joint", "lwr_a2_joint"]
     assert list(decoded.position) == [0.1, -0.2] and list(decoded.velocity) == []
+
+
+def test_recordings_compare_by_content_not_compressed_bytes(tmp_path):
+    """Same messages with and without chunk compression: other file bytes, no difference;
+    one message changed, or one more message: a difference that names it."""
+    plain = _small_bag(tmp_path / "plain" / "bag", compression=None)
+    packed = _small_bag(tmp_path / "packed" / "bag", compression="zstd")
+    assert next(plain.glob("*.mcap")).read_bytes() != next(packed.glob("*.mcap")).read_bytes()
+    assert recording_differences(plain, packed) == []
+    moved = tmp_path / "moved" / "bag"
+    with RecordingWriter(moved) as writer:
+        for subject in ("giver", "receiver"):
+            for k in range(5):
+                stamp = T0 + k * 10_000_000
+                x = 0.1 * k + (1e-9 if (subject, k) == ("receiver", 3) else 0.0)
+                writer.write(contract.mocap_topic(subject, "hand"), stamp + 1000,
+                             mocap_pose(stamp, x))
+    (difference,) = recording_differences(plain, moved)  # log-time order: g0 r0 g1 r1 ... r3
+    assert difference.startswith("message 7: /mocap/receiver/hand at 1700000000030001000 ns")
+    longer = _small_bag(tmp_path / "longer" / "bag", n=6)
+    assert any("message_count" in d for d in recording_differences(plain, longer))
 
 
 def test_writer_refuses_bad_use(tmp_path):

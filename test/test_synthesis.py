@@ -15,7 +15,7 @@ import pytest
 from dmp_handover.cli import main as cli_main
 from dmp_handover.errors import RecordingError
 from dmp_handover.recordings import bundled_recordings, load_recording
-from dmp_handover.recordings.bag import jazzy_typestore
+from dmp_handover.recordings.bag import jazzy_typestore, recording_differences
 from dmp_handover.recordings.synthesis import (
     SCENARIOS,
     make_bags,
@@ -155,7 +155,9 @@ def test_make_bags_is_byte_for_byte_reproducible(tmp_path):
 
 
 def test_bundled_bags_regenerate_exactly(tmp_path):
-    """`dmp-handover make-bags --seed 0 --out bags` reproduces the bundled files."""
+    """`dmp-handover make-bags --seed 0 --out bags` reproduces the bundled recordings: the
+    same messages (topics, types, log times, serialized bytes) and metadata, whatever zstd
+    version compressed them."""
     assert cli_main(["make-bags", "--seed", "0", "--out", str(tmp_path)]) == 0
     index = json.loads((REPO_BAGS / "index.json").read_text())
     names = [s["name"] for s in index["sequences"]]
@@ -163,10 +165,10 @@ def test_bundled_bags_regenerate_exactly(tmp_path):
         sorted(p.name for p in tmp_path.iterdir() if p.is_dir() and not p.name.startswith("."))
         == names
     )
-    for file in ["index.json", "README.md"] + [
-        f"{n}/{f}" for n in names for f in ("metadata.yaml", f"{n}.mcap")
-    ]:
+    for file in ["index.json", "README.md"]:
         assert (tmp_path / file).read_bytes() == (REPO_BAGS / file).read_bytes(), file
+    for name in names:  # by content: a newer compressor may write other .mcap bytes
+        assert recording_differences(tmp_path / name, REPO_BAGS / name) == [], name
 
 
 def test_make_bags_rejects_bad_arguments(tmp_path):

@@ -15,6 +15,7 @@ from dmp_handover.recordings.bag import (
     copy_recording,
     iter_raw_messages,
     read_topics,
+    recording_differences,
 )
 from dmp_handover.recordings.reader import (
     MarkerTrack,
@@ -37,4 +38,5 @@ __all__ = [
     "load_recording",
     "read_bag_index",
     "read_topics",
+    "recording_differences",
 ]

@@ -18,6 +18,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import yaml
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import ReaderError, Writer, WriterError
@@ -427,3 +428,62 @@ def copy_recording(
                                                {c.topic for c in connections}):
                 writer.write(message.topic, message.timestamp_ns, message.data)
     return destination
+
+
+# metadata.yaml entries that describe how the file was written rather than what it holds
+_METADATA_WRITER_FIELDS = frozenset({"ros_distro", "version"})
+
+
+def _bag_metadata(path: Path) -> dict[str, Any]:
+    metadata_file = path / "metadata.yaml"
+    try:
+        info = yaml.safe_load(metadata_file.read_text())["rosbag2_bagfile_information"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise RecordingError(f"{_describe(path)}: unreadable metadata.yaml ({err})") from err
+    return {key: value for key, value in info.items() if key not in _METADATA_WRITER_FIELDS}
+
+
+def recording_differences(first: str | Path, second: str | Path) -> list[str]:
+    """How the contents of two rosbag2 directories differ; empty if they hold the same.
+
+    Compares what a recording means, not how its storage file was compressed: the topics and
+    their types, every message's topic, log time and serialized (CDR) bytes in log-time order,
+    and the ``metadata.yaml`` entries (counts, times, topics, QoS, type hashes, custom data),
+    leaving out only the writer's own ``ros_distro`` and format ``version``. A compressor
+    upgrade that changes the ``.mcap`` bytes is no difference; a changed message is.
+
+    Returns
+    -------
+    list of str
+        One line per difference found (at most the first differing message is reported).
+
+    Raises
+    ------
+    RecordingError
+        Either recording cannot be read.
+    """
+    first, second = Path(first), Path(second)
+    differences: list[str] = []
+    meta_a, meta_b = _bag_metadata(first), _bag_metadata(second)
+    for key in sorted(set(meta_a) | set(meta_b)):
+        if meta_a.get(key) != meta_b.get(key):
+            differences.append(f"metadata.yaml {key}: {meta_a.get(key)!r} != {meta_b.get(key)!r}")
+    topics_a, topics_b = read_topics(first), read_topics(second)
+    if topics_a != topics_b:
+        differences.append(f"topics: {topics_a} != {topics_b}")
+        return differences
+    index = -1
+    for index, (a, b) in enumerate(
+        zip(iter_raw_messages(first), iter_raw_messages(second), strict=False)
+    ):
+        if a != b:
+            differences.append(
+                f"message {index}: {a.topic} at {a.timestamp_ns} ns ({len(a.data)} bytes) != "
+                f"{b.topic} at {b.timestamp_ns} ns ({len(b.data)} bytes)"
+            )
+            return differences
+    count_a = sum(1 for _ in iter_raw_messages(first))
+    count_b = sum(1 for _ in iter_raw_messages(second))
+    if count_a != count_b:
+        differences.append(f"message count: {count_a} != {count_b} (same first {index + 1})")
+    return differences

@@ -736,7 +736,9 @@ def make_bags(
     the demonstration, ``handover_00``) and ``out_dir/README.md`` (each sequence's parameters).
     An existing bag of the same name is replaced; nothing else is touched. The output depends on
     ``seed``, ``count`` and ``setup`` only: ``make_bags(Path("bags"), seed=0)`` regenerates the
-    bundled recordings byte for byte.
+    bundled recordings message for message (same messages, log times and metadata; see
+    :func:`~dmp_handover.recordings.bag.recording_differences`: the compressed bytes depend on
+    the zstd version as well).
 
     Parameters
     ----------
