@@ -47,7 +47,7 @@ bags: $(STAMP)
 	$(MAKE) dmp-default
 
 dmp-default: $(STAMP)
-	$(BIN)/dmp-handover learn bags/handover_00 --out config/dmp_default.yaml
+	$(BIN)/dmp-handover learn bags/handover_00 --out dmp_handover/data/dmp_default.yaml
 
 # benchmark peers (movement_primitives, pydmps) and profilers: not runtime dependencies
 BENCH_STAMP := $(VENV)/.installed-bench

@@ -6,7 +6,7 @@
 # A /clock topic inside the bag is not replayed. When loop is true, simulated time jumps back
 # to the start at the end of the bag (the package's nodes reset their filters and timeouts).
 # ROS parameters are typed: floats need a decimal point.
-bag_replay:
+/**/bag_replay:
   ros__parameters:
     bag: ""                 # rosbag2 directory; empty: the bundled demonstration recording
     rate: 1.0               # times real time (run time: yes)

@@ -5,7 +5,7 @@
 # (`ros2 param set /dmp_node K 200.0`, between motions) to override the file.
 # The safety envelope's limits (safety.*) are in config/safety.yaml.
 # ROS parameters are typed: floats need a decimal point.
-dmp_node:
+/**/dmp_node:
   ros__parameters:
     dmp_file: ""                  # empty: the bundled config/dmp_default.yaml
     rate_hz: 500.0                # control loop (Hz), on /clock under use_sim_time

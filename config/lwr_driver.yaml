@@ -9,7 +9,7 @@
 # Setpoints with velocities (as dmp_node sends) are followed as states for their
 # time_from_start, then held: a stream that stops leaves no stale velocity.
 # ROS parameters are typed: floats need a decimal point.
-lwr_driver:
+/**/lwr_driver:
   ros__parameters:
     cycle_period: 0.001         # s, 0.001-0.1 (FRI: 1 ms); read-only
     # Second-order response of each joint to its command (dmp_handover.kinematics.mock_lwr):

@@ -8,7 +8,7 @@
 # (dmp_handover.kinematics.LwrKinematics: KUKA LBR 4+ data sheet; acceleration = speed / 0.1 s)
 # unless set here as 7 values (lower, upper in rad; velocity in rad/s; acceleration in rad/s^2).
 # ROS parameters are typed: floats need a decimal point.
-dmp_node:
+/**/dmp_node:
   ros__parameters:
     safety:
       # Workspace box (m): every handover target and the hanging rest pose (tool ~1 m below the
@@ -27,7 +27,7 @@ dmp_node:
       velocity_scale: 1.0
       acceleration_scale: 1.0
       # Joint jerk limit (rad/s^3, one value or 7); 0.0: acceleration-limited motion.
-      jerk: 0.0
+      jerk: [0.0]
       # Margins: targets stay this far inside the joint range (rad); the tool's predicted
       # stopping path this far inside the workspace (m); this fraction of max_tool_speed is
       # kept in reserve during normal motion.

@@ -4,7 +4,7 @@
 # human/hand (PoseStamped in output_frame). All values can be changed at run time
 # (`ros2 param set /skeleton_adapter hand left`); a change of camera pose, hand, body or frame
 # restarts the filter. ROS parameters are typed: floats need a decimal point.
-skeleton_adapter:
+/**/skeleton_adapter:
   ros__parameters:
     # Pose of depth_camera_link (x right, y down, z forward) in output_frame: the static
     # transform (no tf2). Default: 0.4 m above the robot base, looking along the robot's +x

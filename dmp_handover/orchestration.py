@@ -1,7 +1,7 @@
 """Building and running the dmp_handover node graph from Python, without launch files.
 
-:func:`build_graph` reads a graph configuration (``config/graph.yaml`` by default: node names,
-executables, parameter files, parameters, remappings) and creates the nodes
+:func:`build_graph` reads a graph configuration (``dmp_handover/data/graph.yaml`` by default:
+node names, executables, parameter files, parameters, remappings) and creates the nodes
 
 - in this process, every node in one ``SingleThreadedExecutor`` of one ``Context``
   (:class:`Graph`), or run by a :class:`DirectDispatcher` (``direct=True``), which calls the
@@ -81,8 +81,9 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
     Parameters
     ----------
     config : mapping, path or None
-        A dictionary shaped like ``config/graph.yaml``, a path to such a YAML file, or None for
-        the bundled ``config/graph.yaml``.
+        A dictionary shaped like ``dmp_handover/data/graph.yaml``, a path to such a YAML file
+        (its relative ``params_file`` names resolved beside it, else in ``config/``), or None
+        for the bundled one.
 
     Returns
     -------
@@ -94,10 +95,10 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
     InputError
         If the file cannot be read or an entry is malformed (the message names it).
     """
-    from dmp_handover.resources import config_dir, config_file
+    from dmp_handover.resources import config_dir, data_file
 
     if config is None:
-        config = config_file(DEFAULT_GRAPH_FILE)
+        config = data_file(DEFAULT_GRAPH_FILE)
     if isinstance(config, str | Path):
         path = Path(config)
         try:
@@ -133,7 +134,8 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
         params_files = []
         for item in [files] if isinstance(files, str | Path) else list(files):
             path = Path(item)
-            path = path if path.is_absolute() else base_dir / path
+            if not path.is_absolute():  # beside the graph file, else a shipped parameter file
+                path = base_dir / path if (base_dir / path).is_file() else config_dir() / path
             if not path.is_file():
                 raise InputError(f"graph config: node '{name}': params_file {path} not found")
             params_files.append(path)
@@ -170,7 +172,7 @@ def params_from_file(path: Path, node_name: str) -> dict[str, Any]:
     except (OSError, yaml.YAMLError) as exc:
         raise InputError(f"params_file {path}: cannot be read ({exc})") from exc
     values: dict[str, Any] = {}
-    for key in ("/**", node_name, "/" + node_name):
+    for key in ("/**", node_name, "/" + node_name, "/**/" + node_name):
         section = data.get(key) if isinstance(data, dict) else None
         if isinstance(section, dict):
             values.update(_flatten(section.get("ros__parameters") or {}))
@@ -951,7 +953,7 @@ def build_graph(
     Parameters
     ----------
     config : mapping, path or None
-        See :func:`load_graph_config` (default: ``config/graph.yaml``).
+        See :func:`load_graph_config` (default: ``dmp_handover/data/graph.yaml``).
     context : rclpy.context.Context, optional
         In-process only: an initialised context to create the nodes in; default a new one
         (initialised here and shut down by :meth:`Graph.shutdown`).
@@ -1260,7 +1262,7 @@ def run_demo(
         Output directory: ``metrics.json``, ``robot/``, ``demo_*.png``. ``robot/`` must not
         exist yet (it is replaced if it holds a previous demo's bag).
     config : mapping or path, optional
-        Graph configuration (default ``config/graph.yaml``).
+        Graph configuration (default ``dmp_handover/data/graph.yaml``).
     start : str, optional
         ``receiver_onset`` or ``auto`` (default: the configuration's ``demo.start``).
     mode : str

@@ -1,4 +1,11 @@
-"""Where the package's files are: config, bundled recordings, the robot model.
+"""Where the package's files are: ROS parameter files, data, bundled recordings, the robot model.
+
+- ``config/``: ROS 2 parameter files only (``--params-file``; each keyed ``/**/<node>:``), in
+  the source tree and in ``share/dmp_handover/config``;
+- ``dmp_handover/data/``: the package's other YAML (the graph configuration ``graph.yaml``, the
+  default learned DMP ``dmp_default.yaml``), installed with the Python package;
+- ``urdf/``: the robot model (``share/dmp_handover/urdf`` of an install; the package's
+  ``kinematics/urdf`` in a source tree).
 
 Works from a source checkout, a ``pip install -e``, a ``pip install`` and a colcon install
 (``share/dmp_handover``).
@@ -10,6 +17,7 @@ import os
 from pathlib import Path
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
+_DATA_DIR = _PACKAGE_DIR / "data"
 
 
 def _candidates(name: str) -> list[Path]:
@@ -37,7 +45,7 @@ def _first_existing(name: str) -> Path:
 
 
 def config_dir() -> Path:
-    """The ``config/`` directory (YAML parameters, the default learned DMP)."""
+    """The ``config/`` directory: the nodes' ROS 2 parameter files."""
     return _first_existing("config")
 
 
@@ -46,9 +54,47 @@ def bags_dir() -> Path:
     return _first_existing("bags")
 
 
+def data_dir() -> Path:
+    """``dmp_handover/data``: the graph configuration and the default learned DMP."""
+    return _DATA_DIR
+
+
+def data_file(name: str) -> Path:
+    """A file of ``dmp_handover/data`` by name, e.g. ``data_file("graph.yaml")``."""
+    path = _DATA_DIR / name
+    if not path.is_file():
+        raise FileNotFoundError(f"data file '{name}' not found in {_DATA_DIR}")
+    return path
+
+
 def config_file(name: str) -> Path:
-    """A file in ``config/`` by name, e.g. ``config_file("dmp_default.yaml")``."""
-    path = config_dir() / name
-    if not path.exists():
-        raise FileNotFoundError(f"config file '{name}' not found in {config_dir()}")
+    """A file by name: a parameter file of ``config/`` (``config_file("safety.yaml")``), or
+    else a file of ``dmp_handover/data`` (``config_file("dmp_default.yaml")``, where it was
+    before ``config/`` held parameter files only).
+
+    Raises
+    ------
+    FileNotFoundError
+        If neither has it.
+    """
+    try:
+        path = config_dir() / name
+    except FileNotFoundError:
+        path = None
+    if path is not None and path.is_file():
+        return path
+    if (_DATA_DIR / name).is_file():
+        return _DATA_DIR / name
+    raise FileNotFoundError(f"config file '{name}' not found in config/ nor in {_DATA_DIR}")
+
+
+def urdf_file(name: str = "lwr4plus.urdf") -> Path:
+    """The robot model: ``share/dmp_handover/urdf/<name>`` of an install, else the copy the
+    Python package carries (``dmp_handover/kinematics/urdf``, which the kinematics load)."""
+    for path in _candidates("urdf"):
+        if (path / name).is_file() and path.parent != _PACKAGE_DIR.parent:
+            return path / name
+    path = _PACKAGE_DIR / "kinematics" / "urdf" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"robot model '{name}' not found in {path.parent}")
     return path

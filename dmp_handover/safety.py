@@ -298,7 +298,8 @@ CONFIG_DESCRIPTIONS: dict[str, str] = {
     "upper": "upper joint limits, rad (7 values; default: the robot model)",
     "velocity": "joint speed limits, rad/s (7 values; default: the robot model)",
     "acceleration": "joint acceleration limits, rad/s^2 (7 values; default: the robot model)",
-    "jerk": "joint jerk limits, rad/s^3 (7 values, or one; 0 or empty: acceleration-limited)",
+    "jerk": "joint jerk limits, rad/s^3 (7 values, or one for every joint; [0.0]: none, "
+    "acceleration-limited)",
     "velocity_scale": "fraction (0, 1] of the joint speed limits the envelope may use",
     "acceleration_scale": "fraction (0, 1] of the joint acceleration limits the envelope may use",
     "workspace_min": "workspace box lower corner in lwr_base, m (x, y, z)",
@@ -326,8 +327,10 @@ class SafetyLimits:
         Joint speed limits, rad/s (> 0).
     acceleration : array_like, shape (n,)
         Joint acceleration limits, rad/s² (> 0).
-    jerk : array_like, shape (n,), optional
-        Joint jerk limits, rad/s³ (> 0). None: acceleration-limited motion. A jerk limit shapes
+    jerk : array_like, shape (n,) or (1,), optional
+        Joint jerk limits, rad/s³ (> 0), one per joint or one for all. None, ``()`` or ``(0.0,)``
+        (the default, so that the ROS parameter ``safety.jerk`` is a double array of one or
+        seven values): acceleration-limited motion, stored as None. A jerk limit shapes
         normal motion; the safety brake may change the acceleration at once (position,
         velocity and acceleration limits always hold, jerk is a comfort limit).
     workspace_min, workspace_max : array_like, shape (3,)
@@ -364,7 +367,7 @@ class SafetyLimits:
     upper: np.ndarray
     velocity: np.ndarray
     acceleration: np.ndarray
-    jerk: np.ndarray | None = None
+    jerk: np.ndarray | None = (0.0,)  # type: ignore[assignment]  # [0.0]: none (stored as None)
     workspace_min: np.ndarray = (-0.15, -0.6, -1.05)  # type: ignore[assignment]
     workspace_max: np.ndarray = (0.95, 0.6, 0.25)  # type: ignore[assignment]
     keep_out_center: np.ndarray = (0.0, 0.0, 0.1)  # type: ignore[assignment]

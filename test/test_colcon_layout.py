@@ -74,7 +74,9 @@ def test_layout_holds_every_executable_and_the_package_index(install):
     assert (install / "setup.bash").is_file()
     # The node configuration ships with the package (resources.config_dir of a colcon install).
     assert (share / PACKAGE / "config" / "dmp_node.yaml").is_file()
-    assert (share / PACKAGE / "config" / "graph.yaml").is_file()
+    # config/ holds ROS parameter files only; the graph configuration is package data
+    assert not (share / PACKAGE / "config" / "graph.yaml").exists()
+    assert (share / PACKAGE / "urdf" / "lwr4plus.urdf").is_file()
 
 
 def _sourced_command(install: Path, executable: str, *args: str) -> list[str]:

@@ -361,7 +361,7 @@ def test_config_file_declares_the_defaults(rig):
 
     from dmp_handover.resources import config_file
 
-    values = yaml.safe_load(config_file("lwr_driver.yaml").read_text())["lwr_driver"][
+    values = yaml.safe_load(config_file("lwr_driver.yaml").read_text())["/**/lwr_driver"][
         "ros__parameters"
     ]
     r = rig(**values)

@@ -10,6 +10,7 @@ direction: the palm normal, pointing out of the palm toward the partner in a han
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,34 @@ def _tool_placement(tool_offset: object) -> np.ndarray:
     return array.copy()
 
 
+_TOOL_ORIGIN = re.compile(
+    r'(<joint name="lwr_tool_joint" type="fixed">.*?<origin )xyz="[^"]*" rpy="[^"]*"', re.DOTALL
+)
+
+
+def robot_description(tool_offset: object = None) -> str:
+    """The robot model as ``robot_description`` carries it: the URDF text, ``lwr_tool`` placed
+    at ``tool_offset`` (as :class:`LwrKinematics` places it; default 0.1 m along the flange z).
+
+    Parameters
+    ----------
+    tool_offset : array_like, optional
+        A translation (3,) in m or a 4x4 homogeneous transform of the tool in the flange frame.
+
+    Raises
+    ------
+    ValueError
+        A malformed ``tool_offset``.
+    """
+    placement = _tool_placement(tool_offset)
+    xyz = " ".join(f"{v:.9g}" for v in placement[:3, 3])
+    rpy = " ".join(f"{v:.9g}" for v in pin.rpy.matrixToRpy(placement[:3, :3]))
+    text, count = _TOOL_ORIGIN.subn(rf'\1xyz="{xyz}" rpy="{rpy}"', URDF_PATH.read_text(), 1)
+    if count != 1:
+        raise RuntimeError(f"{URDF_PATH}: no fixed lwr_tool_joint with an origin")
+    return text
+
+
 class LwrKinematics:
     """Forward and inverse kinematics of the LWR 4+ tool in ``lwr_base``.
 
@@ -144,9 +173,17 @@ class LwrKinematics:
         flange = model.frames[flange_id]
         self.tool_offset = _tool_placement(tool_offset)
         placement = flange.placement * pin.SE3(self.tool_offset)
-        self._tool_id = model.addFrame(
-            pin.Frame(TOOL_FRAME, flange.parentJoint, flange_id, placement, pin.FrameType.OP_FRAME)
-        )
+        if model.existFrame(TOOL_FRAME):  # the URDF's fixed lwr_tool, moved to tool_offset
+            self._tool_id = model.getFrameId(TOOL_FRAME)
+            for frame_id in (self._tool_id, model.frames[self._tool_id].parentFrame):
+                if model.frames[frame_id].parentJoint != flange.parentJoint:
+                    raise RuntimeError(f"{URDF_PATH}: {TOOL_FRAME} is not fixed to {FLANGE_FRAME}")
+                model.frames[frame_id].placement = placement
+        else:
+            self._tool_id = model.addFrame(
+                pin.Frame(TOOL_FRAME, flange.parentJoint, flange_id, placement,
+                          pin.FrameType.OP_FRAME)
+            )  # fmt: skip
         self.model = model
         self._data = model.createData()
 

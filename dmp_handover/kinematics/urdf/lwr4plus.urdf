@@ -29,8 +29,11 @@
   positive A2 swings the arm forward (+x), toward the partner.
 
   Frames: lwr_base (root) -> lwr_link_0 (fixed, the robot's base flange) -> lwr_link_1 ...
-  lwr_link_7 -> lwr_flange (fixed, identity: the tool flange). The tool (the hand that holds the
-  object) is added by dmp_handover.kinematics.LwrKinematics as a frame relative to lwr_flange.
+  lwr_link_7 -> lwr_flange (fixed, identity: the tool flange) -> lwr_tool (fixed: the hand that
+  holds the object, 0.1 m along the flange z axis with the flange's orientation, so its z axis
+  is the palm normal). dmp_handover.kinematics.LwrKinematics places lwr_tool at its tool_offset
+  (default this 0.1 m); lwr_driver publishes this file on robot_description with lwr_tool where
+  its tool_offset puts it.
 -->
 <robot name="lwr4plus">
 
@@ -190,5 +193,13 @@
   </joint>
 
   <link name="lwr_flange"/>
+
+  <joint name="lwr_tool_joint" type="fixed">
+    <parent link="lwr_flange"/>
+    <child link="lwr_tool"/>
+    <origin xyz="0 0 0.1" rpy="0 0 0"/>
+  </joint>
+
+  <link name="lwr_tool"/>
 
 </robot>
