@@ -13,6 +13,7 @@ import math
 import re
 import signal
 import sys
+import textwrap
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -114,6 +115,63 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, 
     return values
 
 
+def parameter_specs(module: Any) -> list[ParameterSpec]:
+    """Every ``ParameterSpec`` a node module declares (its tuples of specs, in module order)."""
+    specs: list[ParameterSpec] = []
+    for value in vars(module).values():
+        if isinstance(value, tuple) and value and all(isinstance(v, ParameterSpec) for v in value):
+            specs.extend(value)
+    return specs
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int):
+        return "int"
+    if isinstance(value, float):
+        return "double"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list | tuple):
+        inner = [_type_name(v) for v in value] or ["string"]
+        return ("double" if "double" in inner else inner[0]) + "[]"
+    return type(value).__name__
+
+
+def help_text(executable: str, module: Any) -> str:
+    """``<executable> --help``: what the node is, how to run it, and every parameter it
+    declares (type, default, range, whether it can change at run time, description)."""
+    doc = (module.__doc__ or "").strip().split("\n\n", 1)[0]
+    lines = [
+        f"usage: {executable} [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] "
+        "[-r FROM:=TO] [-r __ns:=/NS] [-r __node:=NAME]]",
+        "",
+        textwrap.fill(" ".join(doc.split()), 100),
+        "",
+        "Parameters (ros2 param describe <node> <name> at run time; ROS types are strict: a "
+        "double needs a decimal point):",
+    ]
+    for spec in parameter_specs(module):
+        facts = [_type_name(spec.default), f"default {spec.default!r}"]
+        if spec.low is not None and spec.high is not None and not isinstance(spec.default, list):
+            facts.append(f"{spec.low:g} ... {spec.high:g}")
+        facts.append("read-only" if spec.read_only else "run time")
+        lines.append(f"  {spec.name} ({', '.join(facts)})")
+        lines += textwrap.wrap(spec.descriptor().description, 94, initial_indent="      ",
+                               subsequent_indent="      ")  # fmt: skip
+    lines += ["", "Every node also has use_sim_time (bool, default False)."]
+    return "\n".join(lines) + "\n"
+
+
+def _wants_help(argv: Sequence[str]) -> bool:
+    """Whether the command line before ``--ros-args`` asks for ``-h`` / ``--help``."""
+    before = list(argv)
+    if "--ros-args" in before:
+        before = before[: before.index("--ros-args")]
+    return any(a in ("-h", "--help") for a in before)
+
+
 def run_node(
     node_factory: Callable[..., Node],
     args: Sequence[str] | None = None,
@@ -125,8 +183,19 @@ def run_node(
     ``_STOP_POLL_S`` at most): no ``KeyboardInterrupt`` is ever raised inside rclpy's own code
     (where it can leave half-built tasks and messages behind, and print tracebacks), so a node
     stopped by a signal ends cleanly with status 0, its bag written and its DDS participant
-    closed. A refused configuration (a bad file, a bad parameter) exits with status 2.
+    closed. A refused configuration (a bad file, a bad parameter) exits with status 2. A node
+    whose ``exit_requested`` attribute becomes True (``bag_replay`` at the end of its bag) ends
+    the same way, with status 0.
+
+    ``-h`` or ``--help`` before ``--ros-args`` prints :func:`help_text` (the parameters of the
+    node's module) and returns 0 without initialising rclpy or creating the node.
     """
+    argv = sys.argv[1:] if args is None else list(args)
+    if _wants_help(argv):
+        module = sys.modules.get(getattr(node_factory, "__module__", ""), None)
+        executable = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "node"
+        sys.stdout.write(help_text(executable, module) if module else f"usage: {executable}\n")
+        return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     previous = {
@@ -140,7 +209,7 @@ def run_node(
         node = node_factory()
         executor = executor_factory()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and rclpy.ok() and not getattr(node, "exit_requested", False):
             executor.spin_once(timeout_sec=_STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -14,6 +14,24 @@ Two modes:
   ``autoplay: false`` nothing runs by itself: the caller (``dmp_handover.orchestration``)
   calls ``step()``.
 
+Start-up (real-time mode). Nodes that are still being discovered when the replay starts
+would miss its start (and, on simulated time, have no clock yet while the others run), so after
+``delay_s`` the replay waits until (1) the nodes named in ``wait_for_nodes`` are on the graph
+with a subscription to ``/clock`` or to a played topic (with ``wait_for_nodes`` empty: until
+``/clock`` or a played topic has any subscriber), and ``/clock`` has ``clock_subscribers`` of
+them, (2) every subscriber discovered on those topics is matched, and (3) their number has not
+changed for ``settle_s``; at most ``discovery_timeout_s``, then it plays anyway with a warning
+naming what it waited for. Meanwhile ``/clock`` holds the recording's start time, so every node
+on simulated time already has the recording's clock. ``dmp-handover params`` writes
+``wait_for_nodes`` with the graph's other nodes.
+
+End. Without ``loop``, once everything is published the node logs "finished replaying" and,
+with ``exit_when_done`` (the default), ``exit_linger_s`` later the process ends with status 0
+(as ``ros2 bag play`` does); in-process, :attr:`BagReplay.exit_requested` becomes True.
+
+``/experiment/info`` is latched (transient local, depth 1): a subscriber that asks for
+transient local durability gets the recording's metadata even if it starts after it was played.
+
 ``/clock`` (``rosgraph_msgs/Clock``) carries the bag's log time, so nodes run with
 ``use_sim_time: true`` see the recording's time. When the replay loops, simulated time jumps back
 to the start; the nodes of this package reset their filters and timeouts on such a jump.
@@ -41,7 +59,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from dmp_handover.errors import RecordingError
@@ -109,21 +127,53 @@ PARAMETERS = (
         read_only=True,
     ),
     ParameterSpec(
+        "wait_for_nodes",
+        [""],
+        "real-time mode: play only once these nodes (names, or /namespace/name) are on the "
+        "graph with a subscription to /clock or to a played topic; [''] = none (then: once "
+        "/clock or a played topic has any subscriber)",
+        read_only=True,
+    ),
+    ParameterSpec(
         "clock_subscribers",
         0,
-        "real-time mode: after delay_s, also wait until /clock has this many subscribers "
-        "(the nodes on simulated time), at most discovery_timeout_s; 0 = do not wait",
+        "real-time mode: also wait until /clock has this many subscribers (the nodes on "
+        "simulated time); 0 = no count",
         low=0,
         high=1000,
         read_only=True,
     ),
     ParameterSpec(
+        "settle_s",
+        1.0,
+        "real-time mode: then wait until every discovered subscriber of /clock and of the played "
+        "topics is matched and their number has not changed for this long (nodes started "
+        "together finish discovering), s; /clock holds the start time meanwhile",
+        low=0.0,
+        high=60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
         "discovery_timeout_s",
         30.0,
-        "longest wait for clock_subscribers before playing anyway (with a warning), s",
+        "longest wait for those subscribers before playing anyway (with a warning), s",
         low=0.0,
         high=600.0,
         read_only=True,
+    ),
+    ParameterSpec(
+        "exit_when_done",
+        True,
+        "when not looping, end the process (ros2 run, console script) once the bag has "
+        "played (after exit_linger_s); false = keep running",
+    ),
+    ParameterSpec(
+        "exit_linger_s",
+        0.5,
+        "wall time between the last message and the end of the process, so that subscribers "
+        "take the last messages, s",
+        low=0.0,
+        high=60.0,
     ),
     ParameterSpec(
         "autoplay",
@@ -154,6 +204,12 @@ PARAMETERS = (
 _PARAMETER_NAMES = {spec.name for spec in PARAMETERS}
 _CLOCK_TOPIC = "/clock"
 _BAG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Latched topics (transient local, depth 1: a late subscriber asking for transient local gets
+#: the last message, a volatile one the next): the recording's metadata.
+LATCHED_TOPICS = frozenset({"/experiment/info"})
+LATCHED_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 
 
 class _RawBag:
@@ -308,9 +364,12 @@ class BagReplay(Node):
         self.published_count = 0
 
         self._bag_publishers = {
-            topic: self.create_publisher(message_class(msgtype), topic.lstrip("/"), _BAG_QOS)
+            topic: self.create_publisher(
+                message_class(msgtype), topic.lstrip("/"),
+                LATCHED_QOS if topic in LATCHED_TOPICS else _BAG_QOS,
+            )
             for topic, msgtype in self._topics.items()
-        }
+        }  # fmt: skip
         self._clock_publisher = self.create_publisher(ClockMsg, _CLOCK_TOPIC, 10)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -322,8 +381,17 @@ class BagReplay(Node):
         self._clock_period_s = float(values["clock_period_s"])
         self._delay_s = float(values["delay_s"])
         self._clock_subscribers = int(values["clock_subscribers"])
+        self._wait_for_nodes = [n for n in values["wait_for_nodes"] if n]
+        self._settle_s = float(values["settle_s"])
+        self._settled: tuple[tuple[int, ...], float] | None = None  # (counts, since: monotonic)
         self._playing_started = False  # real time: past the delay and the discovery wait
         self._discovery_timeout_s = float(values["discovery_timeout_s"])
+        self._exit_when_done = bool(values["exit_when_done"])
+        self._exit_linger_s = float(values["exit_linger_s"])
+        self._done_wall: float | None = None
+        #: True once the replay is over and the process should end (``exit_when_done``):
+        #: :func:`dmp_handover.nodes._runtime.run_node` then returns.
+        self.exit_requested = False
         self._timer = None
         if self._deterministic and self._sync_topic:
             self._ensure_sync_subscription()
@@ -468,24 +536,26 @@ class BagReplay(Node):
     # -- timers and parameters -------------------------------------------------------------------
     def _on_timer(self) -> None:
         if self.done:
-            if self._timer is not None:
-                self._timer.cancel()
-            self.get_logger().info(f"finished replaying {self.bag_path}")
+            if self._done_wall is None:
+                self._done_wall = time.monotonic()
+                self.get_logger().info(f"finished replaying {self.bag_path}")
+            if not (self._exit_when_done and not self._loop):
+                if self._timer is not None:
+                    self._timer.cancel()
+            elif time.monotonic() - self._done_wall >= self._exit_linger_s:
+                if self._timer is not None:
+                    self._timer.cancel()
+                self.exit_requested = True
             return
         waited = time.monotonic() - self._started_wall
         if waited < self._delay_s:
             return
         if not self._deterministic:
-            if self._clock_subscribers and not self._playing_started:
-                found = self._clock_publisher.get_subscription_count()
-                if found < self._clock_subscribers:
-                    if waited < self._delay_s + self._discovery_timeout_s:
-                        return
-                    self.get_logger().warning(
-                        f"/clock has {found} of {self._clock_subscribers} subscribers after "
-                        f"{waited:.1f} s: playing anyway"
-                    )
-            self._playing_started = True
+            if not self._playing_started:
+                if not self._subscribers_ready(waited - self._delay_s):
+                    self._publish_time(self.sim_time_ns)  # the clock holds the start meanwhile
+                    return
+                self._playing_started = True
             self._real_time_tick()
         elif not self._sync_topic:
             self.step()
@@ -500,6 +570,53 @@ class BagReplay(Node):
                     throttle_duration_sec=5.0,
                 )
             self._synced_step()
+
+    # -- discovery ---------------------------------------------------------------------------
+    def _waiting_for(self) -> list[str]:
+        """What the replay still waits for before playing (empty: nothing)."""
+        me = (self.get_name(), self.get_namespace())
+        topics = [_CLOCK_TOPIC, *(p.topic_name for p in self._bag_publishers.values())]
+        infos = {t: self.get_subscriptions_info_by_topic(t) for t in topics}
+        others = {t: [i for i in v if (i.node_name, i.node_namespace) != me]
+                  for t, v in infos.items()}  # fmt: skip
+        missing = []
+        if self._wait_for_nodes:
+            present = set()
+            for entries in others.values():
+                for info in entries:
+                    namespace = info.node_namespace.rstrip("/")
+                    present |= {info.node_name, f"{namespace}/{info.node_name}"}
+            missing += [f"node {n}" for n in self._wait_for_nodes if n not in present]
+        elif not any(others.values()):
+            missing.append("a subscriber of /clock or of a played topic")
+        clock_count = len(others[_CLOCK_TOPIC])
+        if clock_count < self._clock_subscribers:
+            missing.append(f"{self._clock_subscribers - clock_count} more /clock subscribers")
+        publishers = {_CLOCK_TOPIC: self._clock_publisher}
+        publishers.update({p.topic_name: p for p in self._bag_publishers.values()})
+        unmatched = [t for t, pub in publishers.items()
+                     if pub.get_subscription_count() < len(infos[t])]  # fmt: skip
+        if unmatched:
+            missing.append("matching on " + ", ".join(unmatched))
+        counts = tuple(len(infos[t]) for t in topics)
+        now = time.monotonic()
+        if missing or self._settled is None or self._settled[0] != counts:
+            self._settled = (counts, now)
+        if not missing and now - self._settled[1] < self._settle_s:
+            missing.append(f"{self._settle_s:g} s without a new subscriber")
+        return missing
+
+    def _subscribers_ready(self, waited_s: float) -> bool:
+        """Real time: whether playing may start, ``waited_s`` into the discovery wait."""
+        missing = self._waiting_for()
+        if not missing:
+            return True
+        if waited_s < self._discovery_timeout_s:
+            return False
+        self.get_logger().warning(
+            f"still waiting for {'; '.join(missing)} after {waited_s:.1f} s: playing anyway"
+        )
+        return True
 
     def _synced_step(self) -> None:
         self._last_step_wall = time.monotonic()
@@ -553,10 +670,15 @@ class BagReplay(Node):
                 if p.name == "rate":
                     self._rate = float(p.value)
                     self._anchor = None  # re-anchor at the current simulated time
+                elif p.name == "exit_when_done":
+                    self._exit_when_done = bool(p.value)
+                elif p.name == "exit_linger_s":
+                    self._exit_linger_s = float(p.value)
                 elif p.name == "loop":
                     self._loop = bool(p.value)
                     if self._loop and self.done:
                         self.done = False
+                        self._done_wall = None
                         if self._timer is not None:
                             self.play()
                 elif p.name == "clock_step":

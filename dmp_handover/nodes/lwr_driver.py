@@ -12,6 +12,14 @@ stream (from the previous setpoint), then held: a stream that stops leaves no st
 (:class:`dmp_handover.kinematics.mock_lwr.JointCommand`). Several points are a trajectory,
 interpolated linearly by their ``time_from_start`` from ``header.stamp`` (zero stamp: from
 receipt) and starting from the command in force at receipt.
+Robot model and health. The URDF (``share/dmp_handover/urdf/lwr4plus.urdf``, ``lwr_tool`` where
+``tool_offset`` puts it) is published once on ``robot_description`` (``std_msgs/String``,
+transient local, as robot_state_publisher does), and ``/diagnostics``
+(``diagnostic_msgs/DiagnosticArray``, every second of wall time, ``hardware_id``) has two
+statuses: ``lwr_driver: joint position loop`` (rate held on the node clock, late callbacks,
+skipped clock jumps, callbacks ending at a position, speed or acceleration limit) and
+``lwr_driver: command`` (commands accepted and refused, age of the last one).
+
 A command with unknown, missing or repeated joint names, a NaN or infinity, a position outside
 the joint limits, mismatched lengths or times that go back is refused with a throttled error
 log: the arm keeps its last valid command. Nothing in a message can raise or move the arm.
@@ -38,13 +46,16 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from dmp_handover.errors import InputError
 from dmp_handover.kinematics import BASE_FRAME, READY_POSTURE, LwrKinematics
-from dmp_handover.kinematics.lwr import DEFAULT_TOOL_OFFSET_M
+from dmp_handover.kinematics.lwr import DEFAULT_TOOL_OFFSET_M, robot_description
 from dmp_handover.kinematics.mock_lwr import JointCommand, JointDynamics, parse_joint_command
+from dmp_handover.nodes._diagnostics import ERROR, OK, WARN, CycleWindow, DiagnosticsReporter
 from dmp_handover.nodes._runtime import (
     ParameterSpec,
     ThrottledLog,
@@ -53,6 +64,10 @@ from dmp_handover.nodes._runtime import (
 )
 
 NODE_NAME = "lwr_driver"
+#: Default ``hardware_id`` of the diagnostics: the simulated arm.
+HARDWARE_ID = "kuka_lwr4plus_mock"
+#: Period of /diagnostics, s (wall clock).
+DIAGNOSTICS_PERIOD_S = 1.0
 
 PARAMETERS = (
     ParameterSpec(
@@ -110,6 +125,27 @@ PARAMETERS = (
         low=0.001,
         high=60.0,
     ),
+    ParameterSpec(
+        "hardware_id",
+        HARDWARE_ID,
+        "hardware_id of this driver's /diagnostics statuses",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "command_timeout_s",
+        0.5,
+        "/diagnostics: a command older than this (node clock) is reported stale (WARN) while "
+        "the arm is moving; the arm holds the last command whatever its age, s",
+        low=0.001,
+        high=600.0,
+    ),
+    ParameterSpec(
+        "publish_robot_description",
+        True,
+        "publish the URDF (lwr_tool at tool_offset) on robot_description (std_msgs/String, "
+        "transient local, as robot_state_publisher does)",
+        read_only=True,
+    ),
 )
 
 
@@ -163,6 +199,12 @@ class LwrDriver(Node):
         self._no_velocity = np.zeros(7)
         self.accepted_commands = 0
         self.rejected_commands = 0
+        self._command_ns: int | None = None  # node time of the last accepted command
+        self._last_refusal = ""
+        self._window = CycleWindow(self._cycle_ns * 1e-9)
+        self._window_counts = {"accepted": 0, "rejected": 0, "at_position_limit": 0,
+                               "at_velocity_limit": 0, "at_acceleration_limit": 0}  # fmt: skip
+        self._command_timeout_ns = round(float(values["command_timeout_s"]) * 1e9)
 
         self._joint_state = JointState()
         self._joint_state.name = list(k.joint_names)
@@ -175,6 +217,18 @@ class LwrDriver(Node):
             JointTrajectory, "lwr/joint_trajectory", self._on_trajectory, 10
         )
         self.timer = self.create_timer(self._cycle_ns * 1e-9, self._on_cycle)
+        self.robot_description_publisher = None
+        if values["publish_robot_description"]:
+            latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+            self.robot_description_publisher = self.create_publisher(
+                String, "robot_description", latched
+            )
+            self.robot_description_publisher.publish(String(data=robot_description(tool_offset)))
+        self.diagnostics = DiagnosticsReporter(self, str(values["hardware_id"]),
+                                               DIAGNOSTICS_PERIOD_S)  # fmt: skip
+        self.diagnostics.add_task("joint position loop", self._diagnose_loop)
+        self.diagnostics.add_task("command", self._diagnose_command)
         self.get_logger().info(
             f"mock LWR 4+: {1e9 / self._cycle_ns:.0f} Hz, {values['bandwidth_hz']} Hz response, "
             f"commands on {self.subscription.topic_name}"
@@ -197,6 +251,8 @@ class LwrDriver(Node):
             self._feedforward = bool(values["velocity_feedforward"])
         if "max_catch_up_s" in values:
             self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
+        if "command_timeout_s" in values:
+            self._command_timeout_ns = round(float(values["command_timeout_s"]) * 1e9)
         if "frame_id" in values:
             self._pose.header.frame_id = str(values["frame_id"])
         return SetParametersResult(successful=True)
@@ -232,10 +288,14 @@ class LwrDriver(Node):
                 command = JointCommand(knots, positions)
         except (InputError, ValueError, TypeError, OverflowError) as exc:
             self.rejected_commands += 1
+            self._window_counts["rejected"] += 1
+            self._last_refusal = str(exc)
             self._throttled.error(f"lwr/joint_trajectory refused, holding the last command: {exc}")
             return
         self._command = command
+        self._command_ns = now_ns
         self.accepted_commands += 1
+        self._window_counts["accepted"] += 1
 
     def _setpoint(
         self, position: np.ndarray, velocity: np.ndarray | None, start_ns: int, period_s: float
@@ -264,6 +324,7 @@ class LwrDriver(Node):
         if now_ns == 0:  # use_sim_time and no /clock yet: no time, no motion
             return
         if self._time_ns is None or now_ns < self._time_ns:
+            self._window.record(now_ns, 0)
             if self._time_ns is not None:
                 # The command's times belong to the old time line: hold where it was.
                 self._command = JointCommand.setpoint(self._command.sample(self._time_ns)[0])
@@ -282,11 +343,87 @@ class LwrDriver(Node):
             else:
                 self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
             self._time_ns += self._cycle_ns
+        jump_s = 0.0
         if skipped:
             jump_s = (now_ns - self._time_ns) * 1e-9
             self._throttled.warning(f"clock jumped {jump_s:.3f} s ahead: skipped")
             self._time_ns = now_ns
+        self._window.record(now_ns, min(cycles, limit), jump_s)
+        self._count_limits()
         self._publish()
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def _count_limits(self) -> None:
+        """Count the callbacks that end with a joint at a position, speed or acceleration
+        limit of the simulated arm (the command asked for more than the arm can do)."""
+        d, counts = self.dynamics, self._window_counts
+        if np.any(d.q <= d.lower) or np.any(d.q >= d.upper):
+            counts["at_position_limit"] += 1
+        if np.any(np.abs(d.v) >= d.velocity_limit * (1.0 - 1e-9)):
+            counts["at_velocity_limit"] += 1
+        if np.any(np.abs(d.a) >= d.acceleration_limit * (1.0 - 1e-6)):
+            counts["at_acceleration_limit"] += 1
+
+    def _diagnose_loop(self) -> tuple[int, str, dict[str, Any]]:
+        """``lwr_driver: joint position loop``: rate held, late callbacks, limits hit."""
+        stats = self._window.report()
+        counts = dict(self._window_counts)
+        for key in ("at_position_limit", "at_velocity_limit", "at_acceleration_limit"):
+            self._window_counts[key] = 0
+        values = {
+            "cycle_period_s": self._cycle_ns * 1e-9,
+            "rate_held": stats["rate_held"] if stats["rate_held"] is not None else "n/a",
+            "callbacks": stats["callbacks"],
+            "cycles": stats["cycles"],
+            "late_callbacks": stats["late_callbacks"],
+            "skipped_s": stats["skipped_s"],
+            **{k: counts[k] for k in ("at_position_limit", "at_velocity_limit",
+                                       "at_acceleration_limit")},
+        }  # fmt: skip
+        if self._time_ns is None:
+            return WARN, "no clock yet (use_sim_time: waiting for /clock)", values
+        if stats["rate_held"] is None:
+            return WARN, "clock not advancing", values
+        problems = []
+        if stats["rate_held"] < 0.99 or stats["skipped_s"] > 0.0:
+            problems.append(f"rate held {stats['rate_held']:.1%}")
+        if stats["late_callbacks"]:
+            problems.append(f"{stats['late_callbacks']} late callbacks")
+        limited = [k.removeprefix("at_").replace("_", " ") for k in
+                   ("at_position_limit", "at_velocity_limit", "at_acceleration_limit")
+                   if counts[k]]  # fmt: skip
+        if limited:
+            problems.append("at the " + ", ".join(limited))
+        rate_hz = stats["rate_held"] * 1e9 / self._cycle_ns
+        if problems:
+            return WARN, f"{rate_hz:.0f} Hz; " + "; ".join(problems), values
+        return OK, f"{rate_hz:.0f} Hz, every cycle on time", values
+
+    def _diagnose_command(self) -> tuple[int, str, dict[str, Any]]:
+        """``lwr_driver: command``: freshness of the last command, accepted and refused."""
+        accepted, rejected = self._window_counts["accepted"], self._window_counts["rejected"]
+        self._window_counts["accepted"] = self._window_counts["rejected"] = 0
+        now_ns = self._time_ns
+        age_s = None if self._command_ns is None or now_ns is None else (
+            (now_ns - self._command_ns) * 1e-9)  # fmt: skip
+        moving = bool(np.any(np.abs(self.dynamics.v) > 1e-3))
+        values = {
+            "accepted": accepted,
+            "rejected": rejected,
+            "accepted_total": self.accepted_commands,
+            "rejected_total": self.rejected_commands,
+            "command_age_s": age_s if age_s is not None else "none yet",
+            "moving": moving,
+        }
+        if rejected and not accepted:
+            return ERROR, f"every command refused: {getattr(self, '_last_refusal', '')}", values
+        if rejected:
+            return WARN, f"{rejected} commands refused", values
+        if age_s is None:
+            return OK, "no command yet: holding the initial posture", values
+        if moving and age_s * 1e9 > self._command_timeout_ns:
+            return WARN, f"moving on a command {age_s:.2f} s old", values
+        return OK, f"last command {age_s:.3f} s ago", values
 
     def _publish(self) -> None:
         try:
