@@ -20,7 +20,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),  # ROS parameter files only
+        (f"share/{PACKAGE}/urdf", glob(f"{PACKAGE}/kinematics/urdf/*.urdf")),
         *[
             (f"share/{PACKAGE}/{d}", glob(f"{d}/*"))
             for d in sorted({p.rsplit("/", 1)[0] for p in glob("bags/*/*")})
@@ -48,6 +49,11 @@ setup(
             "lwr_driver = dmp_handover.nodes.lwr_driver:main",
             "bag_replay = dmp_handover.nodes.bag_replay:main",
             "robot_recorder = dmp_handover.nodes.recorder:main",
+            "robot_description = dmp_handover.nodes.robot_description:main",
+            "joint_trajectory_controller_mock = "
+            "dmp_handover.nodes.joint_trajectory_controller_mock:main",
+            "forward_command_controller_mock = "
+            "dmp_handover.nodes.forward_command_controller_mock:main",
         ],
     },
 )

@@ -67,7 +67,7 @@ def test_the_documented_graph_has_every_node_and_the_contract_topics(docs, secti
     names = {d.executable for d in docs}
     assert names == set(gen.NODES)
     diagram = section.split("```mermaid", 1)[1].split("```", 1)[0]
-    for node in names:
+    for node in gen.GRAPH_NODES:
         assert node in diagram
     # CONTRACTS.md section 3: who publishes and subscribes what.
     by_name = {d.executable: d for d in docs}

@@ -27,8 +27,12 @@ README = REPO / "README.md"
 BEGIN = "<!-- nodes:begin -->"
 END = "<!-- nodes:end -->"
 
-#: Executables documented, in the order of CONTRACTS.md section 3.
-NODES = ("skeleton_adapter", "dmp_node", "lwr_driver", "bag_replay", "robot_recorder")
+#: Executables documented: the graph's, in the order of CONTRACTS.md section 3, then the others.
+NODES = ("skeleton_adapter", "dmp_node", "lwr_driver", "bag_replay", "robot_recorder",
+         "robot_description", "joint_trajectory_controller_mock",
+         "forward_command_controller_mock")  # fmt: skip
+#: Executables drawn in the graph diagram (the others stand beside it).
+GRAPH_NODES = NODES[:5]
 #: What each node is, one line.
 SUMMARIES = {
     "skeleton_adapter": "The partner's hand from the Kinect-like skeleton (`body_tracking_data`, "
@@ -40,6 +44,13 @@ SUMMARIES = {
     "bag_replay": "Plays a recording's topics with their timing and publishes `/clock` "
     "(real time, or deterministic steps driven in-process).",
     "robot_recorder": "Records the robot's topics into a rosbag2 (MCAP) directory.",
+    "robot_description": "The robot model for a real arm (RViz, other tools): the URDF with "
+    "`lwr_tool` on `robot_description`, latched; `lwr_driver` publishes it itself.",
+    "joint_trajectory_controller_mock": "Mock of ros2_control's `joint_trajectory_controller` "
+    "over the simulated LWR (topic behaviour, see `docs/ros2_control.md`): the node name is the "
+    "controller's name, so `-r __node:=arm_controller` gives `/arm_controller/joint_trajectory`.",
+    "forward_command_controller_mock": "Mock of ros2_control's `forward_command_controller` "
+    "(positions) over the simulated LWR; the node name is the controller's name.",
 }
 #: What a topic or service carries (shown next to its type).
 MEANINGS = {
@@ -56,6 +67,11 @@ MEANINGS = {
     "/clock": "the recording's log time (simulated time)",
     "experiment/info": "the recording's JSON metadata",
     "mocap/<subject>/<segment>": "motion-capture markers, `mocap`",
+    "/diagnostics": "health: rate held, late cycles, command freshness, limits hit (1 Hz)",
+    "robot_description": "the URDF with `lwr_tool` (transient local)",
+    "joint_trajectory_controller/joint_trajectory": "joint trajectories (each replaces the "
+    "last; zero stamp = now)",
+    "forward_position_controller/commands": "joint positions (rad) in the order of `joints`",
 }
 #: Entities every rclpy node has: not documented per node.
 BUILTIN_TOPICS = {"/rosout", "/parameter_events"}
@@ -104,7 +120,7 @@ def _interface_name(cls: type) -> str:
 
 def _topic(name: str) -> str:
     """Relative names as the contract writes them; mocap markers collapsed into one pattern."""
-    if name == "/clock":
+    if name in ("/clock", "/diagnostics"):  # absolute by convention
         return name
     parts = name.lstrip("/").split("/")
     if parts[0] == "mocap" and len(parts) == 3:
@@ -151,9 +167,10 @@ def describe_node(executable: str, context, workdir: Path) -> NodeDoc:
     """Instantiate one node and read back what it declares."""
     from rclpy.parameter import Parameter
 
-    from dmp_handover.orchestration import NODE_MODULES, node_class
+    from dmp_handover.nodes import EXECUTABLES
+    from dmp_handover.orchestration import node_class
 
-    module = NODE_MODULES[executable]
+    module = EXECUTABLES[executable]
     overrides = _overrides_for(executable, workdir)
     node = node_class(module)(
         context=context,
@@ -208,6 +225,7 @@ def describe_nodes(executables: Iterable[str] = NODES) -> list[NodeDoc]:
 
 # ---------------------------------------------------------------------------------- markdown
 def _mermaid(docs: list[NodeDoc]) -> list[str]:
+    docs = [d for d in docs if d.executable in GRAPH_NODES]
     lines = ["```mermaid", "flowchart LR"]
     by_topic_pub: dict[str, list[str]] = {}
     by_topic_sub: dict[str, list[str]] = {}
@@ -282,7 +300,7 @@ def render(docs: list[NodeDoc]) -> str:
         "## The ROS 2 graph",
         "",
         "`dmp-handover demo` runs it in one process (`dmp_handover.orchestration`, config "
-        "`config/graph.yaml`): `bag_replay` plays a recording, `skeleton_adapter` turns the "
+        "`dmp_handover/data/graph.yaml`): `bag_replay` plays a recording, `skeleton_adapter` turns the "
         "giver's skeleton into `human/hand`, `dmp_node` moves the mock `lwr_driver` to it and "
         "`robot_recorder` records the robot. Every node also runs alone "
         "(`ros2 run dmp_handover <executable>` after `colcon build`, or the console script of the "
