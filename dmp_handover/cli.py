@@ -73,6 +73,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_params(args: argparse.Namespace) -> int:
+    from dmp_handover.calibration import write_parameter_files
+
+    paths = write_parameter_files(Path(args.bag), Path(args.out))
+    for path in paths:  # bag_replay last: the order in which to start the nodes
+        print(f"{path.stem} --ros-args --params-file {path}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from dmp_handover.bench import run_bench
@@ -127,6 +136,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--subject", default="receiver", choices=["receiver", "giver"])
     p.add_argument("--out", default=str(DEFAULT_OUT / "dmp.yaml"), help="DMP YAML file")
     p.set_defaults(func=_cmd_learn)
+
+    p = sub.add_parser("params", help="a recording's calibration as one ROS 2 parameter file "
+                       "per node, to run the graph with one process per node")
+    p.add_argument("bag", help="recording to replay")
+    p.add_argument("--out", default=str(DEFAULT_OUT / "params"), help="output directory")
+    p.set_defaults(func=_cmd_params)
 
     p = sub.add_parser("bench", help="benchmarks against peers and the real-time budget")
     p.add_argument("--out", default=str(DEFAULT_OUT / "bench"), help="output directory")

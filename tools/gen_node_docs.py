@@ -300,7 +300,8 @@ def render(docs: list[NodeDoc]) -> str:
         "## The ROS 2 graph",
         "",
         "`dmp-handover demo` runs it in one process (`dmp_handover.orchestration`, config "
-        "`dmp_handover/data/graph.yaml`): `bag_replay` plays a recording, `skeleton_adapter` turns the "
+        "`dmp_handover/data/graph.yaml`): `bag_replay` plays a recording, `skeleton_adapter` "
+        "turns the "
         "giver's skeleton into `human/hand`, `dmp_node` moves the mock `lwr_driver` to it and "
         "`robot_recorder` records the robot. Every node also runs alone "
         "(`ros2 run dmp_handover <executable>` after `colcon build`, or the console script of the "

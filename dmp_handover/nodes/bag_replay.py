@@ -17,7 +17,8 @@ Two modes:
 Start-up (real-time mode). Nodes that are still being discovered when the replay starts
 would miss its start (and, on simulated time, have no clock yet while the others run), so after
 ``delay_s`` the replay waits until (1) the nodes named in ``wait_for_nodes`` are on the graph
-with a subscription to ``/clock`` or to a played topic (with ``wait_for_nodes`` empty: until
+with topics of their own besides ``/rosout``, ``/parameter_events`` and ``/clock`` (their
+constructor has created them: the node is up; with ``wait_for_nodes`` empty: until
 ``/clock`` or a played topic has any subscriber), and ``/clock`` has ``clock_subscribers`` of
 them, (2) every subscriber discovered on those topics is matched, and (3) their number has not
 changed for ``settle_s``; at most ``discovery_timeout_s``, then it plays anyway with a warning
@@ -130,7 +131,7 @@ PARAMETERS = (
         "wait_for_nodes",
         [""],
         "real-time mode: play only once these nodes (names, or /namespace/name) are on the "
-        "graph with a subscription to /clock or to a played topic; [''] = none (then: once "
+        "graph with topics of their own (their constructor done); [''] = none (then: once "
         "/clock or a played topic has any subscriber)",
         read_only=True,
     ),
@@ -203,6 +204,8 @@ PARAMETERS = (
 )
 _PARAMETER_NAMES = {spec.name for spec in PARAMETERS}
 _CLOCK_TOPIC = "/clock"
+#: Topics every node has (or every node on simulated time): not the sign that a node is up.
+_COMMON_TOPICS = frozenset({"/rosout", "/parameter_events", _CLOCK_TOPIC})
 _BAG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Latched topics (transient local, depth 1: a late subscriber asking for transient local gets
 #: the last message, a volatile one the next): the recording's metadata.
@@ -580,12 +583,14 @@ class BagReplay(Node):
         others = {t: [i for i in v if (i.node_name, i.node_namespace) != me]
                   for t, v in infos.items()}  # fmt: skip
         missing = []
+        endpoints: list[int] = []
         if self._wait_for_nodes:
             present = set()
-            for entries in others.values():
-                for info in entries:
-                    namespace = info.node_namespace.rstrip("/")
-                    present |= {info.node_name, f"{namespace}/{info.node_name}"}
+            for name, namespace in self.get_node_names_and_namespaces():
+                own = self._own_endpoints(name, namespace)
+                if own:  # its constructor has created its topics: it is up
+                    present |= {name, f"{namespace.rstrip('/')}/{name}"}
+                    endpoints.append(own)
             missing += [f"node {n}" for n in self._wait_for_nodes if n not in present]
         elif not any(others.values()):
             missing.append("a subscriber of /clock or of a played topic")
@@ -598,13 +603,23 @@ class BagReplay(Node):
                      if pub.get_subscription_count() < len(infos[t])]  # fmt: skip
         if unmatched:
             missing.append("matching on " + ", ".join(unmatched))
-        counts = tuple(len(infos[t]) for t in topics)
+        counts = (*(len(infos[t]) for t in topics), *endpoints)
         now = time.monotonic()
         if missing or self._settled is None or self._settled[0] != counts:
             self._settled = (counts, now)
         if not missing and now - self._settled[1] < self._settle_s:
             missing.append(f"{self._settle_s:g} s without a new subscriber")
         return missing
+
+    def _own_endpoints(self, name: str, namespace: str) -> int:
+        """How many topics a node publishes or subscribes besides every node's own (/rosout,
+        /parameter_events) and /clock."""
+        try:
+            topics = [t for t, _ in self.get_publisher_names_and_types_by_node(name, namespace)]
+            topics += [t for t, _ in self.get_subscriber_names_and_types_by_node(name, namespace)]
+        except Exception:  # noqa: BLE001 - the node left the graph meanwhile
+            return 0
+        return len([t for t in topics if t not in _COMMON_TOPICS])
 
     def _subscribers_ready(self, waited_s: float) -> bool:
         """Real time: whether playing may start, ``waited_s`` into the discovery wait."""
