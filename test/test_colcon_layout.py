@@ -32,7 +32,10 @@ NODE_EXECUTABLES = {
     "bag_replay": ("bag_replay", "/clock"),
     "robot_recorder": ("robot_recorder", "/joint_states"),
 }
-EXECUTABLES = (*NODE_EXECUTABLES, "dmp-handover")
+EXECUTABLES = (*NODE_EXECUTABLES, "robot_description", "joint_trajectory_controller_mock",
+               "forward_command_controller_mock", "dmp-handover")  # fmt: skip
+#: Arguments that keep an executable running until SIGINT (bag_replay ends after its bag).
+RUN_ARGS = {"bag_replay": ("--ros-args", "-p", "exit_when_done:=false")}
 #: Generous bounds for 2 shared cores (these are time-outs, never asserted speeds).
 BUILD_TIMEOUT_S = 120.0
 STARTUP_TIMEOUT_S = 45.0
@@ -130,7 +133,8 @@ def test_each_node_executable_starts_and_stops_cleanly(install, tmp_path):
             workdir = tmp_path / exe
             workdir.mkdir()
             processes[exe] = subprocess.Popen(
-                _sourced_command(install, str(lib / exe)), cwd=workdir, env=env,
+                _sourced_command(install, str(lib / exe), *RUN_ARGS.get(exe, ())), cwd=workdir,
+                env=env,
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                 start_new_session=True,  # its own process group, so SIGINT reaches only it
             )  # fmt: skip
