@@ -1,0 +1,110 @@
+"""One process per node: the executables started like ``ros2 run`` and stopped with SIGINT."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dmp_handover.errors import InputError
+
+STOP_TIMEOUT_S = 10.0
+
+
+def executable_path(executable: str) -> Path:
+    """Where an executable is: next to this Python (venv ``bin``, colcon ``lib/dmp_handover``)
+    or on ``PATH``.
+
+    Raises
+    ------
+    InputError
+        If it is nowhere.
+    """
+    here = Path(sys.argv[0]).resolve().parent if sys.argv and sys.argv[0] else None
+    for directory in filter(None, (Path(sys.prefix) / "bin", here)):
+        candidate = directory / executable
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    found = shutil.which(executable)
+    if found is None:
+        raise InputError(f"executable '{executable}' not found (pip install or colcon build)")
+    return Path(found)
+
+
+class ProcessGraph:
+    """One process per node (built by :func:`build_graph` with ``processes=True``).
+
+    Each node runs its executable with ``--ros-args`` (node name, remappings, a parameter file
+    written for it) in its own process group; :meth:`shutdown` sends SIGINT to each group (the
+    nodes end cleanly) and kills what is left after a time-out.
+    """
+
+    def __init__(self, commands: dict[str, list[str]], workdir: Path, env: dict[str, str]):
+        self.commands = commands
+        self.workdir = workdir
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.logs: dict[str, Path] = {}
+        for name, command in commands.items():
+            log = workdir / f"{name}.log"
+            self.logs[name] = log
+            with log.open("w") as handle:
+                self.processes[name] = subprocess.Popen(
+                    command, stdout=handle, stderr=subprocess.STDOUT, env=env,
+                    start_new_session=True,
+                )  # fmt: skip
+
+    def running(self) -> dict[str, bool]:
+        """Node name -> whether its process is still running."""
+        return {name: p.poll() is None for name, p in self.processes.items()}
+
+    def spin_for(self, seconds: float) -> None:
+        """Let the processes run for ``seconds``; raise if one of them ends meanwhile."""
+        deadline = time.monotonic() + float(seconds)
+        while time.monotonic() < deadline:
+            ended = [n for n, alive in self.running().items() if not alive]
+            if ended:
+                raise RuntimeError(
+                    f"node process(es) ended: {', '.join(ended)} (logs in {self.workdir})"
+                )
+            time.sleep(0.05)
+
+    def shutdown(self, timeout_s: float = STOP_TIMEOUT_S) -> dict[str, int]:
+        """SIGINT every process group, wait, kill leftovers; return the exit codes."""
+        for process in self.processes.values():
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGINT)
+        codes = {}
+        for name, process in self.processes.items():
+            try:
+                codes[name] = process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                codes[name] = process.wait()
+        return codes
+
+    def __enter__(self) -> ProcessGraph:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+
+def process_command(name: str, entry: Mapping[str, Any], parameters: Mapping[str, Any],
+                     workdir: Path) -> list[str]:  # fmt: skip
+    params_file = workdir / f"{name}.params.yaml"
+    params_file.write_text(yaml.safe_dump({name: {"ros__parameters": dict(parameters)}}))
+    command = [str(executable_path(entry["executable"])), "--ros-args", "-r", f"__node:={name}",
+               "--params-file", str(params_file)]  # fmt: skip
+    for source, target in entry["remappings"].items():
+        command += ["-r", f"{source}:={target}"]
+    return command
+
+
