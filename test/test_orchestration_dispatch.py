@@ -27,11 +27,15 @@ BEST_EFFORT = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 @pytest.fixture
 def make(ros_context):
-    """``make(name, **node kwargs)``: a node in ``ros_context``, destroyed at teardown."""
+    """``make(name, dispatcher=None, **node kwargs)``: a node in ``ros_context`` (created for
+    ``dispatcher`` and added to it, if given), destroyed at teardown."""
     nodes = []
 
-    def factory(name, **kwargs):
-        node = Node(name, context=ros_context, **kwargs)
+    def factory(name, dispatcher=None, **kwargs):
+        if dispatcher is None:
+            node = Node(name, context=ros_context, **kwargs)
+        else:
+            node = dispatcher.create_node(Node, name, context=ros_context, **kwargs)
         nodes.append(node)
         return node
 
@@ -49,8 +53,9 @@ def test_a_round_runs_what_is_ready_node_by_node_and_defers_what_it_publishes(ma
     """Nodes in the order added, one message per subscription per round, and what a round
     publishes handled in the next round (as after the executor's next wait)."""
     log = []
-    source = make("source")
-    a, b = make("a"), make("b")
+    dispatcher = DirectDispatcher()
+    source = make("source", dispatcher)
+    a, b = make("a", dispatcher), make("b", dispatcher)
     x = source.create_publisher(Int32, "x", RELIABLE)
     y = a.create_publisher(Int32, "y", RELIABLE)
 
@@ -61,7 +66,6 @@ def test_a_round_runs_what_is_ready_node_by_node_and_defers_what_it_publishes(ma
     a.create_subscription(Int32, "x", a_on_x, RELIABLE)
     b.create_subscription(Int32, "x", lambda m: log.append(("b", "x", m.data)), RELIABLE)
     b.create_subscription(Int32, "y", lambda m: log.append(("b", "y", m.data)), RELIABLE)
-    dispatcher = DirectDispatcher([source, a, b])
     try:
         x.publish(Int32(data=1))
         x.publish(Int32(data=2))
@@ -81,12 +85,12 @@ def test_a_round_runs_what_is_ready_node_by_node_and_defers_what_it_publishes(ma
 
 def test_within_a_node_timers_run_before_subscriptions(make):
     log = []
-    node = make("node")
+    dispatcher = DirectDispatcher()
+    node = make("node", dispatcher)
     pub = node.create_publisher(Int32, "z", RELIABLE)
     node.create_subscription(Int32, "z", lambda m: log.append("subscription"), RELIABLE)
     steady = Clock(clock_type=ClockType.STEADY_TIME)
     timer = node.create_timer(0.001, lambda: log.append("timer"), clock=steady)
-    dispatcher = DirectDispatcher([node])
     try:
         time.sleep(0.005)  # the steady timer is due
         pub.publish(Int32(data=1))
@@ -112,10 +116,10 @@ def _timer_firings(clock_pub, dispatcher_or_graph, node, steps: int, step_ns: in
 def test_timers_fire_when_simulated_time_reaches_them(make):
     """A 5 ms timer on a /clock stepped by 2 ms fires at the first step at or past each due
     time, and sees that step's time (the time source runs a round before it)."""
-    replay = make("replay")
+    dispatcher = DirectDispatcher()
+    replay = make("replay", dispatcher)
     clock_pub = replay.create_publisher(ClockMsg, "/clock", 10)
-    node = make("timed", parameter_overrides=_sim_time())
-    dispatcher = DirectDispatcher([replay, node])
+    node = make("timed", dispatcher, parameter_overrides=_sim_time())
     try:
         fired = _timer_firings(clock_pub, dispatcher, node, steps=15, step_ns=2_000_000)
     finally:
@@ -142,10 +146,10 @@ def test_timer_firings_equal_the_executors(ros_context, make):
         by_executor = _timer_firings(clock_pub, graph, node, steps=15, step_ns=2_000_000)
     finally:
         executor.shutdown()
-    other = make("timed_direct", parameter_overrides=_sim_time())
-    replay2 = make("replay_direct")
+    dispatcher = DirectDispatcher()
+    replay2 = make("replay_direct", dispatcher)  # in the order of the executor's nodes
+    other = make("timed_direct", dispatcher, parameter_overrides=_sim_time())
     clock2 = replay2.create_publisher(ClockMsg, "/clock", 10)
-    dispatcher = DirectDispatcher([replay2, other])
     try:
         direct = _timer_firings(clock2, dispatcher, other, steps=15, step_ns=2_000_000)
     finally:
@@ -156,7 +160,8 @@ def test_timer_firings_equal_the_executors(ros_context, make):
 # ---------------------------------------------------------------------------------- messages
 def test_qos_history_depth_and_compatibility_are_kept(make):
     got_keep2, got_reliable = [], []
-    pub_node, sub_node = make("pub"), make("sub")
+    dispatcher = DirectDispatcher()
+    pub_node, sub_node = make("pub", dispatcher), make("sub", dispatcher)
     reliable = pub_node.create_publisher(Int32, "r", RELIABLE)
     best_effort = pub_node.create_publisher(Int32, "b", BEST_EFFORT)
     sub_node.create_subscription(
@@ -164,7 +169,6 @@ def test_qos_history_depth_and_compatibility_are_kept(make):
         QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE),
     )  # fmt: skip
     sub_node.create_subscription(Int32, "b", lambda m: got_reliable.append(m.data), RELIABLE)
-    dispatcher = DirectDispatcher([pub_node, sub_node])
     try:
         for k in range(5):
             reliable.publish(Int32(data=k))
@@ -180,11 +184,11 @@ def test_raw_subscriptions_get_cdr_typed_ones_a_copy_made_at_publish(make):
     from rclpy.serialization import deserialize_message
 
     raw, typed = [], []
-    pub_node, sub_node = make("pub"), make("sub")
+    dispatcher = DirectDispatcher()
+    pub_node, sub_node = make("pub", dispatcher), make("sub", dispatcher)
     pub = pub_node.create_publisher(String, "s", RELIABLE)
     sub_node.create_subscription(String, "s", raw.append, RELIABLE, raw=True)
     sub_node.create_subscription(String, "s", typed.append, RELIABLE)
-    dispatcher = DirectDispatcher([pub_node, sub_node])
     try:
         msg = String(data="first")
         pub.publish(msg)
@@ -200,23 +204,31 @@ def test_raw_subscriptions_get_cdr_typed_ones_a_copy_made_at_publish(make):
 
 
 def test_wrong_type_is_refused_like_rclpy(make):
-    node = make("node")
+    dispatcher = DirectDispatcher()
+    node = make("node", dispatcher)
     pub = node.create_publisher(String, "s", RELIABLE)
-    dispatcher = DirectDispatcher([node])
     try:
-        assert "publish" in pub.__dict__
         with pytest.raises(TypeError, match="Expected"):
             pub.publish(Int32(data=1))
     finally:
         dispatcher.close()
-    assert "publish" not in pub.__dict__  # rclpy's publish back
+    with pytest.raises(TypeError, match="Expected"):  # closed: rclpy's own publish refuses it
+        pub.publish(Int32(data=1))
+    pub.publish(String(data="over DDS"))  # and publishes the right type
+
+
+def test_a_node_not_built_for_the_dispatcher_is_refused_naming_it(make):
+    dispatcher = DirectDispatcher()
+    with pytest.raises(TypeError, match="plain.*node_class"):
+        dispatcher.add_node(make("plain"))
+    dispatcher.close()
 
 
 def test_entities_created_while_dispatching_are_picked_up(make):
     got = []
-    node = make("node")
+    dispatcher = DirectDispatcher()
+    node = make("node", dispatcher)
     pub = node.create_publisher(Int32, "early", RELIABLE)
-    dispatcher = DirectDispatcher([node])
     try:
 
         def on_early(msg):
@@ -236,7 +248,8 @@ def test_services_are_called_and_their_effects_handled(make):
     from std_srvs.srv import Trigger
 
     got = []
-    node = make("node")
+    dispatcher = DirectDispatcher()
+    node = make("node", dispatcher)
     out = node.create_publisher(Int32, "started", RELIABLE)
     node.create_subscription(Int32, "started", lambda m: got.append(m.data), RELIABLE)
 
@@ -246,7 +259,6 @@ def test_services_are_called_and_their_effects_handled(make):
         return response
 
     node.create_service(Trigger, "dmp/start", on_start)
-    dispatcher = DirectDispatcher([node])
     try:
         response = dispatcher.call_service("dmp/start")
         assert (response.success, response.message) == (True, "started")
@@ -258,10 +270,10 @@ def test_services_are_called_and_their_effects_handled(make):
 
 
 def test_runaway_graph_is_reported(make):
-    node = make("node")
+    dispatcher = DirectDispatcher()
+    node = make("node", dispatcher)
     pub = node.create_publisher(Int32, "loop", RELIABLE)
     node.create_subscription(Int32, "loop", lambda m: pub.publish(m), RELIABLE)
-    dispatcher = DirectDispatcher([node])
     try:
         pub.publish(Int32(data=1))
         with pytest.raises(RuntimeError, match="still busy"):

@@ -301,7 +301,7 @@ def _run_in_process(cfg, names, overrides, setup, demo_cfg, progress, direct=Tru
     graph = build_graph(cfg, overrides=overrides, nodes=names, isolated=True, direct=direct)
     try:
         if not setup.has_skeleton:
-            graph.add_node(_mocap_hand_relay(graph.context, setup.base_in_mocap))
+            graph.create_node(_mocap_hand_relay(graph.context, setup.base_in_mocap))
         stats = _replay_deterministic(graph, setup, demo_cfg, progress)
         dmp = graph.node("dmp_node").dmp
         graph.node("robot_recorder").close()
@@ -310,8 +310,8 @@ def _run_in_process(cfg, names, overrides, setup, demo_cfg, progress, direct=Tru
     return stats, dmp, formulation_label(dmp)
 
 
-def _mocap_hand_relay(context, base_in_mocap):
-    """A node republishing ``mocap/giver/hand`` as ``human/hand`` in ``lwr_base``.
+def _mocap_hand_relay(context, base_in_mocap) -> type:
+    """The class of a node republishing ``mocap/giver/hand`` as ``human/hand`` in ``lwr_base``.
 
     For recordings without the (optional) skeleton: the giver's hand comes from the mocap.
     """
@@ -336,5 +336,5 @@ def _mocap_hand_relay(context, base_in_mocap):
             out.pose.orientation.w = 1.0
             self._pub.publish(out)
 
-    return MocapHandRelay()
+    return MocapHandRelay
 

@@ -1,9 +1,24 @@
 """Deterministic dispatch of in-process nodes: their callbacks run in a fixed order, their
-messages handed over in process."""
+messages handed over in process, with rclpy's public API only.
+
+What the dispatcher relies on in rclpy (``test/test_rclpy_contract.py`` fails, naming it, if
+an rclpy release changes it):
+
+- ``Node.create_publisher(..., publisher_class=...)`` builds the publisher from the given
+  ``rclpy.publisher.Publisher`` subclass (here one whose ``publish`` routes in process);
+- ``Node.publishers``, ``Node.subscriptions``, ``Node.timers``, ``Node.services`` list the
+  entities in creation order, and ``SingleThreadedExecutor`` visits the nodes in the order they
+  were added and, within a node, its ready timers then its subscriptions in that order;
+- ``Subscription.callback``, ``.msg_type``, ``.qos_profile``, ``.raw``, ``.topic_name``;
+  ``Timer.callback``, ``.is_ready()``, ``.time_until_next_call()``, ``.timer_period_ns``
+  (read and set) and ``.reset()``, which restarts the period from now;
+- an executor's call of a timer moves its next due time on by one period, or by as many whole
+  periods as bring it to now or later when it is late (rcl's ``rcl_timer_call``): the
+  dispatcher does the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
+"""
 
 from __future__ import annotations
 
-import functools
 import inspect
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -12,15 +27,9 @@ from typing import Any
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration.cdr import exact_cdr
 
+#: Bound on the callbacks one :meth:`Graph.spin_until_idle` may run (a graph that never goes
 #: idle, e.g. a zero-period timer, is a configuration error, reported instead of hanging).
 MAX_CALLBACKS_PER_IDLE = 100_000
-
-#: Node methods that change what the dispatcher routes (it rebuilds its tables after them).
-_STRUCTURE_METHODS = (
-    "create_publisher", "create_subscription", "create_timer", "create_service",
-    "destroy_publisher", "destroy_subscription", "destroy_timer", "destroy_service",
-)  # fmt: skip
-
 
 
 def run_until_idle(batch: Callable[[], int], max_callbacks: int = MAX_CALLBACKS_PER_IDLE) -> int:
@@ -68,12 +77,55 @@ def _run_callback(callback: Callable[..., Any], *args: Any) -> None:
         )
 
 
+def takes_message_only(callback: Callable[..., Any]) -> bool:
+    """Whether a subscription callback takes the message alone (not also its message info),
+    decided from its signature as ``rclpy.subscription.Subscription`` decides it."""
+    try:
+        inspect.signature(callback).bind(object())
+    except TypeError:
+        return False
+    return True
+
+
+def mark_called(timer: Any) -> None:
+    """Move ``timer``'s next due time on as an executor's call of it does, with public API.
+
+    An executor that runs a due timer moves its due time on by one period, or, when the timer
+    is late by more than that, by as many whole periods as bring it to now or later (missed
+    periods are skipped, not caught up). ``Timer.reset()`` restarts a period from now, so with
+    the period set for that one reset to the time from now to the new due time, the timer is
+    where the executor's call would have put it; then the period is set back.
+
+    Parameters
+    ----------
+    timer : rclpy.timer.Timer
+        A timer that is ready (due, not cancelled).
+    """
+    period = timer.timer_period_ns
+    until = timer.time_until_next_call()  # <= 0: due that long ago
+    if until is None:  # cancelled
+        return
+    ahead = until + period
+    if ahead < 0 and period > 0:
+        ahead += -(ahead // period) * period  # whole periods up to now or later
+    timer.timer_period_ns = max(0, ahead)
+    try:
+        timer.reset()
+    finally:
+        timer.timer_period_ns = period
+
+
 class DirectDispatcher:
     """Run the callbacks of in-process nodes directly, without rclpy's executor or DDS.
 
     What a ``SingleThreadedExecutor`` over one process's DDS does, with the same order, minus
     the wait set it builds for every callback (about 330 us; 65 % of a deterministic demo):
 
+    - **Nodes.** The nodes are created from :meth:`node_class` (``build_graph(direct=True)``
+      does it): a subclass of the node's class whose publishers are built by rclpy from a
+      ``Publisher`` subclass that hands messages to the dispatcher (``publisher_class`` of
+      ``Node.create_publisher``), and whose ``create_*``/``destroy_*`` methods tell the
+      dispatcher that what it routes changed. :meth:`create_node` creates one and adds it.
     - **Rounds.** A round collects the timers that are ready (on their own clocks) and the
       subscriptions that hold a message, node by node in the order the nodes were added and,
       within a node, timers then subscriptions in creation order (the order in which rclpy's
@@ -81,38 +133,49 @@ class DirectDispatcher:
       subscription takes its oldest message. What a round publishes is handled in the next
       rounds, as a message that arrives after the executor's wait is handled after its next
       wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do.
-    - **Messages.** ``publish`` of every publisher of the nodes is replaced while the
-      dispatcher runs: a message goes to the queue of every subscription of the nodes on the
-      same topic, of the same type and with a compatible QoS (``rclpy.qos.qos_check_compatible``),
-      kept to that subscription's history depth; nothing goes over DDS. A raw subscription gets
-      the CDR bytes (:func:`serialize_cdr`); a typed one its own copy (those bytes
-      deserialised), so a publisher may refill its message object after ``publish`` as rclpy
-      allows; the nodes' time sources get ``/clock`` messages as they are (they only read them).
-      Bytes published (``bag_replay``) are deserialised for typed subscriptions.
+    - **Messages.** ``publish`` of the nodes' publishers, while the dispatcher runs, puts a
+      message in the queue of every subscription of the nodes on the same topic, of the same
+      type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
+      subscription's history depth; nothing goes over DDS. A raw subscription gets the CDR
+      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`); a typed one its own copy
+      (those bytes deserialised), so a publisher may refill its message object after
+      ``publish`` as rclpy allows; the nodes' time sources get ``/clock`` messages as they are
+      (they only read them). Bytes published (``bag_replay``) are deserialised for typed
+      subscriptions. After :meth:`close`, ``publish`` goes to DDS again.
     - **Services** are called with :meth:`call_service`. Clients, guard conditions and
       waitables (QoS events) of the nodes are not run, and a callback that takes message info
       is refused: no node of the package uses them in its graph.
 
-    Subscriptions, timers, publishers and services that the nodes create or destroy while the
-    dispatcher runs are picked up (their ``create_*``/``destroy_*`` methods are watched).
-
     Parameters
     ----------
     nodes : iterable of rclpy.node.Node
-        The nodes, in the order their callbacks run within a round.
+        Nodes created from :meth:`node_class` of this dispatcher, in the order their callbacks
+        run within a round (more with :meth:`add_node`).
     """
 
     def __init__(self, nodes: Iterable[Any] = ()) -> None:
         from rclpy.exceptions import InvalidHandle
+        from rclpy.publisher import Publisher
         from rclpy.serialization import deserialize_message, serialize_message
 
+        dispatcher = self
+
+        class RoutedPublisher(Publisher):
+            """A publisher whose messages the dispatcher hands over (DDS once it is closed)."""
+
+            def publish(self, msg: Any) -> None:
+                if dispatcher._closed:
+                    super().publish(msg)
+                else:
+                    dispatcher._publish(self, msg)
+
+        self._publisher_class = RoutedPublisher
+        self._node_classes: dict[type, type] = {}
         self._nodes: list[Any] = []
         self._queues: dict[Any, deque] = {}
-        # per node: ((timer, its handle), ...), ((subscription, its queue), ...)
-        self._plan: tuple[tuple[tuple[tuple[Any, Any], ...], tuple[tuple[Any, deque], ...]], ...]
-        self._plan = ()
+        # per node: (timers, ((subscription, its queue), ...))
+        self._plan: tuple[tuple[tuple[Any, ...], tuple[tuple[Any, deque], ...]], ...] = ()
         self._targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
-        self._hooked: dict[Any, Any] = {}  # publisher -> its node (publish replaced)
         self._serialize, self._deserialize = serialize_message, deserialize_message
         self._invalid_handle = InvalidHandle
         self._generation = 0  # tables rebuilt so many times
@@ -126,32 +189,73 @@ class DirectDispatcher:
         """The nodes, in round order."""
         return list(self._nodes)
 
+    def node_class(self, cls: type) -> type:
+        """A subclass of the node class ``cls`` whose nodes this dispatcher can run.
+
+        Its publishers hand their messages to the dispatcher, and creating or destroying a
+        publisher, subscription, timer or service updates what the dispatcher routes.
+        """
+        routed = self._node_classes.get(cls)
+        if routed is not None:
+            return routed
+        dispatcher = self
+        publisher_class = self._publisher_class
+
+        def changed(result: Any) -> Any:
+            if not dispatcher._closed:  # at once: a publisher created in a callback may
+                dispatcher._rebuild()  # publish before the callback returns
+            return result
+
+        def create_publisher(node: Any, *args: Any, **kwargs: Any) -> Any:
+            given = kwargs.pop("publisher_class", publisher_class)
+            if not issubclass(given, publisher_class):
+                raise TypeError(f"{node.get_name()}: publisher_class {given.__name__} cannot "
+                                "be routed by the direct dispatcher")  # fmt: skip
+            return changed(cls.create_publisher(node, *args, publisher_class=given, **kwargs))
+
+        namespace: dict[str, Any] = {"create_publisher": create_publisher,
+                                     "__module__": cls.__module__,
+                                     "__doc__": cls.__doc__}  # fmt: skip
+        for name in ("create_subscription", "create_timer", "create_service",
+                     "destroy_publisher", "destroy_subscription", "destroy_timer",
+                     "destroy_service"):  # fmt: skip
+            base = getattr(cls, name)
+            namespace[name] = lambda node, *a, _base=base, **k: changed(_base(node, *a, **k))
+        routed = type(cls.__name__, (cls,), namespace)
+        routed.__qualname__ = cls.__qualname__
+        self._node_classes[cls] = routed
+        return routed
+
+    def create_node(self, cls: type, *args: Any, **kwargs: Any) -> Any:
+        """Create a node of class ``cls`` (a subclass of :meth:`node_class`) and add it."""
+        node = self.node_class(cls)(*args, **kwargs)
+        self.add_node(node)
+        return node
+
     def add_node(self, node: Any) -> None:
-        """Dispatch ``node``'s callbacks too (after those of the nodes added before)."""
+        """Dispatch ``node``'s callbacks too (after those of the nodes added before).
+
+        Raises
+        ------
+        TypeError
+            If ``node`` was not created from :meth:`node_class` of this dispatcher (its
+            messages would go over DDS, unseen).
+        """
         if self._closed:
             raise RuntimeError("dispatcher closed")
         if node in self._nodes:
             return
-        for name in _STRUCTURE_METHODS:
-            setattr(node, name, self._watched(getattr(node, name)))
+        if type(node) not in self._node_classes.values():
+            raise TypeError(
+                f"node {node.get_name()}: not created from DirectDispatcher.node_class "
+                "(create it with dispatcher.create_node(cls, ...) or build_graph(direct=True))"
+            )
         self._nodes.append(node)
-        self._rebuild()  # its publishers publish here from now on
-
-    def _watched(self, method: Callable[..., Any]) -> Callable[..., Any]:
-        @functools.wraps(method)
-        def watched(*args: Any, **kwargs: Any) -> Any:
-            try:
-                return method(*args, **kwargs)
-            finally:  # at once: a publisher created in a callback may publish before it returns
-                if not self._closed:
-                    self._rebuild()
-
-        return watched
+        self._rebuild()
 
     # -- routing tables ---------------------------------------------------------------------
     def _rebuild(self) -> None:
         from rclpy.qos import HistoryPolicy, QoSCompatibility, qos_check_compatible
-        from rclpy.subscription import Subscription
         from rclpy.time_source import TimeSource
 
         self._generation += 1
@@ -161,7 +265,7 @@ class DirectDispatcher:
         for node in self._nodes:
             subscriptions = []
             for sub in node.subscriptions:
-                if sub._callback_type is not Subscription.CallbackType.MessageOnly:
+                if not takes_message_only(sub.callback):
                     raise RuntimeError(
                         f"{node.get_name()}: the callback of {sub.topic_name} takes message "
                         "info, which the direct dispatcher does not provide"
@@ -174,13 +278,10 @@ class DirectDispatcher:
                 queues[sub] = queue
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
-            plan.append((tuple((t, t.handle) for t in node.timers), tuple(subscriptions)))
+            plan.append((tuple(node.timers), tuple(subscriptions)))
         targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:
-                if pub not in self._hooked:
-                    pub.publish = functools.partial(self._publish, pub)
-                    self._hooked[pub] = node
                 matched = []
                 for sub in by_topic.get(pub.topic_name, ()):
                     if sub.msg_type is not pub.msg_type:
@@ -215,31 +316,30 @@ class DirectDispatcher:
             raise RuntimeError("dispatcher closed")
         invalid = self._invalid_handle
         generation = self._generation
-        batch: list[tuple[Any, Any]] = []  # (timer, handle) or (subscription, queue)
+        batch: list[tuple[Any, deque | None]] = []  # (timer, None) or (subscription, queue)
         for timers, subscriptions in self._plan:
-            for timer, handle in timers:
+            for timer in timers:
                 try:
-                    if handle.is_timer_ready():
-                        batch.append((timer, handle))
+                    if timer.is_ready():
+                        batch.append((timer, None))
                 except invalid:  # destroyed
                     continue
             for sub, queue in subscriptions:
                 if queue:
                     batch.append((sub, queue))
         ran = 0
-        for entity, held in batch:
-            if held.__class__ is deque:  # a subscription and its queue
-                if not held or (
-                    generation != self._generation and self._queues.get(entity) is not held
+        for entity, queue in batch:
+            if queue is not None:  # a subscription and its queue
+                if not queue or (
+                    generation != self._generation and self._queues.get(entity) is not queue
                 ):
                     continue  # emptied, or its subscription destroyed by an earlier callback
-                _run_callback(entity.callback, held.popleft())
-            else:  # a timer and its handle
+                _run_callback(entity.callback, queue.popleft())
+            else:  # a timer
                 try:
-                    with held:
-                        if not held.is_timer_ready():  # cancelled meanwhile
-                            continue
-                        held.call_timer()
+                    if not entity.is_ready():  # cancelled meanwhile
+                        continue
+                    mark_called(entity)
                 except invalid:
                     continue
                 _run_callback(entity.callback)
@@ -284,21 +384,11 @@ class DirectDispatcher:
         raise InputError(f"service {name}: no node of the graph offers it")
 
     def close(self) -> None:
-        """Give the nodes their own ``publish`` and ``create_*`` methods back; idempotent.
-
-        Messages still queued are dropped; the nodes can then be spun by an executor again.
-        """
+        """Stop dispatching; idempotent. Messages still queued are dropped; the nodes'
+        publishers publish over DDS from now on, so an executor can spin the nodes again."""
         if self._closed:
             return
         self._closed = True
-        for pub in self._hooked:
-            pub.__dict__.pop("publish", None)
-        for node in self._nodes:
-            for name in _STRUCTURE_METHODS:
-                node.__dict__.pop(name, None)
-        self._hooked.clear()
         self._queues.clear()
         self._targets = {}
         self._plan = ()
-
-

@@ -52,8 +52,19 @@ class Graph:
         except KeyError:
             raise InputError(f"graph: no node '{name}' (nodes: {', '.join(self.nodes)})") from None
 
+    def create_node(self, cls: type, *args: Any, **kwargs: Any):
+        """Create a node of class ``cls`` (arguments as its constructor's) and add it: the
+        way to add a node to a graph run by a dispatcher, which must build the node's class.
+        """
+        if self.dispatcher is not None:
+            cls = self.dispatcher.node_class(cls)
+        node = cls(*args, **kwargs)
+        self.add_node(node)
+        return node
+
     def add_node(self, node) -> None:
-        """Add a node created with this graph's ``context`` to its executor (or dispatcher)."""
+        """Add a node created with this graph's ``context`` to its executor (or dispatcher:
+        the node must then come from ``dispatcher.node_class``, see :meth:`create_node`)."""
         self.nodes[node.get_name()] = node
         if self.dispatcher is not None:
             self.dispatcher.add_node(node)
@@ -279,6 +290,8 @@ def build_graph(
         for name in selected:
             entry = cfg["nodes"][name]
             cls = node_class(entry["module"])
+            if dispatcher is not None:
+                cls = dispatcher.node_class(cls)
             remaps = [a for s, t in entry["remappings"].items() for a in ("-r", f"{s}:={t}")]
             node = cls(
                 node_name=name,
