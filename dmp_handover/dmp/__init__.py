@@ -16,7 +16,8 @@ the goal's velocity), :mod:`.model` (the :class:`DMP`), :mod:`.io` (YAML).
 
 from dmp_handover.dmp.goal_velocity import GoalVelocityEstimator
 from dmp_handover.dmp.integrator import DMPIntegrator
-from dmp_handover.dmp.model import DMP, FORMULATION_NAMES
+from dmp_handover.dmp.model import DMP
+from dmp_handover.dmp.parameters import FORMULATION_NAMES
 from dmp_handover.dmp.phase import CanonicalSystem, phase
 from dmp_handover.dmp.weighting import bio_goal_weight, goal_weight
 

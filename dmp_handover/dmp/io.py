@@ -24,9 +24,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from dmp_handover.dmp.parameters import check_parameters
 from dmp_handover.errors import InputError
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: the model imports this module
     from dmp_handover.dmp.model import DMP
 
 FORMAT = "dmp_handover.dmp"
@@ -69,16 +70,15 @@ def dmp_to_dict(dmp: DMP) -> dict[str, Any]:
     return _plain(data)
 
 
-def dmp_from_dict(data: Mapping[str, Any], source: str = "DMP data") -> DMP:
-    """Rebuild a DMP from :func:`dmp_to_dict`'s output.
+def dmp_fields_from_dict(data: Mapping[str, Any], source: str = "DMP data") -> dict[str, Any]:
+    """The fields of a DMP (``DMP(**fields)``, what ``DMP.from_dict`` does) from
+    :func:`dmp_to_dict`'s output, checked.
 
     Raises
     ------
     InputError
         (a ValueError) naming ``source`` and the missing or invalid field.
     """
-    from dmp_handover.dmp.model import DMP, _check_parameters
-
     def fail(what: str) -> InputError:
         return InputError(f"{source}: {what}")
 
@@ -95,7 +95,7 @@ def dmp_from_dict(data: Mapping[str, Any], source: str = "DMP data") -> DMP:
         weights = np.asarray(data["weights"], dtype=float)
         tau = float(params["tau"])
         n_dims = x0.shape[0] if x0.ndim == 1 else -1
-        checked = _check_parameters(
+        checked = check_parameters(
             data["formulation"], params["n_basis"], params["K"], params["D"], params["alpha"],
             params["mu"], params["sigma"], params["kv"], max(n_dims, 1),
         )
@@ -126,7 +126,7 @@ def dmp_from_dict(data: Mapping[str, Any], source: str = "DMP data") -> DMP:
     metadata = data.get("metadata") or {}
     if not isinstance(metadata, Mapping):
         raise fail("metadata must be a mapping")
-    return DMP(
+    return dict(
         tau=tau, x0=x0, goal=goal, weights=weights, demo_t=demo_t, demo_y=demo_y,
         one_dimensional=one_dimensional, metadata=dict(metadata), **checked,
     )
@@ -146,8 +146,8 @@ def save_dmp(dmp: DMP, path: Path) -> Path:
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def load_dmp(path: Path) -> DMP:
-    """Read a DMP YAML file.
+def read_dmp_fields(path: Path) -> dict[str, Any]:
+    """The fields of the DMP in a YAML file (``DMP(**fields)``, what ``DMP.load`` does).
 
     Raises
     ------
@@ -170,4 +170,4 @@ def load_dmp(path: Path) -> DMP:
         where = getattr(exc, "problem_mark", None)
         at = f" at line {where.line + 1}" if where is not None else ""
         raise InputError(f"DMP file {path}: not valid YAML{at}") from None
-    return dmp_from_dict(data, source=f"DMP file {path}")
+    return dmp_fields_from_dict(data, source=f"DMP file {path}")

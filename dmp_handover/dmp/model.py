@@ -15,22 +15,18 @@ from numpy.typing import ArrayLike, NDArray
 from dmp_handover.dmp.basis import GaussianBasis, forcing_shape, gaussian_basis
 from dmp_handover.dmp.formulations import FORMULATIONS, Coefficients, rhs_split
 from dmp_handover.dmp.integrator import DMPIntegrator, backward_difference, integrate, rk4_maps
+from dmp_handover.dmp.io import dmp_fields_from_dict, dmp_to_dict, read_dmp_fields, save_dmp
 from dmp_handover.dmp.learning import demonstration_derivatives, fit_forcing_weights
+from dmp_handover.dmp.parameters import check_parameters
 from dmp_handover.dmp.phase import phase
 from dmp_handover.dmp.weighting import goal_weight
 
 Array = NDArray[np.float64]
 
-FORMULATION_NAMES = tuple(FORMULATIONS)
 #: Time covered by a precomputed step table, in units of tau (see DMP.step_table).
 TABLE_HORIZON_TAU = 4.0
 #: Shortest demonstration accepted (s).
 MIN_TAU_S = 1e-3
-#: Ranges of the parameters: outside them the phase, the basis or the RK4 substeps stop being
-#: representable in double precision (alpha), or the dynamics are not a DMP any more.
-ALPHA_RANGE = (1e-3, 50.0)
-GAIN_MAX = 1e6
-N_BASIS_MAX = 10_000
 #: Most steps in one table (at 1 ms and tau = 2 s, 8000: 2.3 MB for 3 dimensions).
 MAX_TABLE_STEPS = 50_000
 
@@ -152,7 +148,7 @@ class DMP:
         """
         t_arr, y_arr, one_dimensional = _check_demonstration(t, y)
         n_dims = y_arr.shape[1]
-        params = _check_parameters(formulation, n_basis, K, D, alpha, mu, sigma, kv, n_dims)
+        params = check_parameters(formulation, n_basis, K, D, alpha, mu, sigma, kv, n_dims)
         if len(t_arr) < params["n_basis"]:
             raise ValueError(
                 f"t: {len(t_arr)} samples are fewer than n_basis={params['n_basis']} basis "
@@ -222,7 +218,7 @@ class DMP:
             current["D"] = None  # keep critical damping when K changes
         current.update(changes)
         if set(changes) <= {"kv"}:
-            params = _check_parameters(n_dims=self.n_dims, **current)
+            params = check_parameters(n_dims=self.n_dims, **current)
             return replace(self, kv=params["kv"])
         if self.demo_t is None or self.demo_y is None:
             raise ValueError("with_parameters: this DMP carries no demonstration to relearn from")
@@ -445,29 +441,21 @@ class DMP:
     # -- persistence -----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """A plain, YAML-ready dictionary of the DMP (see :mod:`dmp_handover.dmp.io`)."""
-        from dmp_handover.dmp.io import dmp_to_dict
-
         return dmp_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], source: str = "DMP data") -> DMP:
         """Rebuild a DMP from :meth:`to_dict`'s output; ValueError naming ``source``."""
-        from dmp_handover.dmp.io import dmp_from_dict
-
-        return dmp_from_dict(data, source)
+        return cls(**dmp_fields_from_dict(data, source))
 
     def save(self, path: str | Path) -> Path:
         """Write the DMP as human-readable YAML (parameters, weights, demonstration)."""
-        from dmp_handover.dmp.io import save_dmp
-
         return save_dmp(self, Path(path))
 
     @classmethod
     def load(cls, path: str | Path) -> DMP:
         """Read a DMP written by :meth:`save`; ValueError naming the file if it is unusable."""
-        from dmp_handover.dmp.io import load_dmp
-
-        return load_dmp(Path(path))
+        return cls(**read_dmp_fields(Path(path)))
 
 
 # -- argument checks (once, at the boundary) ---------------------------------------------------
@@ -514,78 +502,3 @@ def _check_demonstration(t: ArrayLike, y: ArrayLike) -> tuple[Array, Array, bool
     return t_arr, y_arr.copy(), one_dimensional
 
 
-def _positive(name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not (number > 0.0 and math.isfinite(number)):
-        raise ValueError(f"{name} must be positive and finite, got {value!r}")
-    return number
-
-
-def _in_range(name: str, value: Any, low: float, high: float) -> float:
-    number = _positive(name, value)
-    if not low <= number <= high:
-        raise ValueError(f"{name} must be in [{low:g}, {high:g}], got {value!r}")
-    return number
-
-
-def _per_dimension(name: str, value: Any, n_dims: int, positive: bool) -> Array:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or {n_dims} numbers, got {value!r}") from None
-    if arr.ndim == 0:
-        arr = np.full(n_dims, float(arr))
-    if arr.shape != (n_dims,):
-        raise ValueError(f"{name} must be a scalar or have length {n_dims}, got shape "
-                         f"{arr.shape}")
-    if not np.all(np.isfinite(arr)) or (positive and not np.all(arr > 0)):
-        kind = "positive and finite" if positive else "finite"
-        raise ValueError(f"{name} must be {kind}, got {arr.tolist()}")
-    return arr
-
-
-def _check_parameters(
-    formulation: str, n_basis: Any, K: Any, D: Any, alpha: Any, mu: Any, sigma: Any, kv: Any,
-    n_dims: int,
-) -> dict[str, Any]:
-    if formulation not in FORMULATIONS:
-        raise ValueError(f"formulation must be one of {FORMULATION_NAMES}, got {formulation!r}")
-    if (
-        isinstance(n_basis, bool) or not isinstance(n_basis, int | np.integer)
-        or not 1 <= n_basis <= N_BASIS_MAX
-    ):
-        raise ValueError(f"n_basis must be an integer in [1, {N_BASIS_MAX}], got {n_basis!r}")
-    stiffness = _positive("K", K)
-    if stiffness > GAIN_MAX:
-        raise ValueError(f"K must be at most {GAIN_MAX:g}, got {K!r}")
-    if D is None:
-        damping = 2.0 * math.sqrt(stiffness)
-    else:
-        try:
-            damping = float(D)
-        except (TypeError, ValueError):
-            raise ValueError(f"D must be a number or None, got {D!r}") from None
-        if not 0.0 <= damping <= GAIN_MAX:
-            raise ValueError(f"D must be in [0, {GAIN_MAX:g}], got {D!r}")
-    try:
-        velocity_gain = float(kv)
-    except (TypeError, ValueError):
-        raise ValueError(f"kv must be a number, got {kv!r}") from None
-    if not abs(velocity_gain) <= GAIN_MAX:
-        raise ValueError(f"kv must be finite, at most {GAIN_MAX:g} in magnitude, got {kv!r}")
-    if velocity_gain != 0.0 and formulation != "decoupled":
-        raise ValueError(f"kv (eq 11) is used by the decoupled formulation only, got kv={kv!r} "
-                         f"with formulation={formulation!r}")
-    return {
-        "formulation": formulation,
-        "n_basis": int(n_basis),
-        "K": stiffness,
-        "D": damping,
-        "alpha": _in_range("alpha", alpha, *ALPHA_RANGE),
-        "mu": _per_dimension("mu", mu, n_dims, positive=False),
-        "sigma": _per_dimension("sigma", sigma, n_dims, positive=True),
-        "kv": velocity_gain,
-    }

@@ -13,8 +13,13 @@ an rclpy release changes it):
   ``Timer.callback``, ``.is_ready()``, ``.time_until_next_call()``, ``.timer_period_ns``
   (read and set) and ``.reset()``, which restarts the period from now;
 - an executor's call of a timer moves its next due time on by one period, or by as many whole
-  periods as bring it to now or later when it is late (rcl's ``rcl_timer_call``): the
-  dispatcher does the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
+  periods as bring it past now when it is late (rcl's ``rcl_timer_call``): the dispatcher does
+  the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
+
+Across nodes, rclpy's executor takes its nodes from a ``set`` (an order of object hashes, not
+of ``add_node`` calls): the dispatcher fixes one, the order of :meth:`DirectDispatcher.add_node`.
+The graph's results do not depend on it (``test/test_orchestration_dispatch.py`` compares the
+demo's setpoints and recorded bag with the executor's, bit for bit).
 """
 
 from __future__ import annotations
@@ -91,8 +96,8 @@ def mark_called(timer: Any) -> None:
     """Move ``timer``'s next due time on as an executor's call of it does, with public API.
 
     An executor that runs a due timer moves its due time on by one period, or, when the timer
-    is late by more than that, by as many whole periods as bring it to now or later (missed
-    periods are skipped, not caught up). ``Timer.reset()`` restarts a period from now, so with
+    is late by a period or more, by as many whole periods as bring it past now (missed periods
+    are skipped, not caught up). ``Timer.reset()`` restarts a period from now, so with
     the period set for that one reset to the time from now to the new due time, the timer is
     where the executor's call would have put it; then the period is set back.
 
@@ -106,8 +111,8 @@ def mark_called(timer: Any) -> None:
     if until is None:  # cancelled
         return
     ahead = until + period
-    if ahead < 0 and period > 0:
-        ahead += -(ahead // period) * period  # whole periods up to now or later
+    if ahead <= 0 and period > 0:
+        ahead += (-ahead // period + 1) * period  # the first whole period after now
     timer.timer_period_ns = max(0, ahead)
     try:
         timer.reset()
@@ -127,9 +132,10 @@ class DirectDispatcher:
       ``Node.create_publisher``), and whose ``create_*``/``destroy_*`` methods tell the
       dispatcher that what it routes changed. :meth:`create_node` creates one and adds it.
     - **Rounds.** A round collects the timers that are ready (on their own clocks) and the
-      subscriptions that hold a message, node by node in the order the nodes were added and,
-      within a node, timers then subscriptions in creation order (the order in which rclpy's
-      executor visits them), and then runs them: a timer is called if still ready, a
+      subscriptions that hold a message, node by node in the order the nodes were added (the
+      executor's order of nodes is that of a set) and, within a node, timers then
+      subscriptions in creation order (the order in which rclpy's executor visits a node's
+      entities), and then runs them: a timer is called if still ready, a
       subscription takes its oldest message. What a round publishes is handled in the next
       rounds, as a message that arrives after the executor's wait is handled after its next
       wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do.
