@@ -219,7 +219,7 @@ def test_wrong_type_is_refused_like_rclpy(make):
 
 def test_a_node_not_built_for_the_dispatcher_is_refused_naming_it(make):
     dispatcher = DirectDispatcher()
-    with pytest.raises(TypeError, match="plain.*node_class"):
+    with pytest.raises(TypeError, match=r"plain.*node_class"):
         dispatcher.add_node(make("plain"))
     dispatcher.close()
 

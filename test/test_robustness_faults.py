@@ -4,7 +4,7 @@ of the adversarial stress script.
 
 The graph (``config/graph.yaml`` parameters) runs in one process on a ``/clock`` the test
 advances by one control period per step, every callback run before the next step
-(``tools/stress.py``'s ``SimGraph``): nothing depends on the machine's speed. Every joint
+(``dmp_handover.testing.stress.SimGraph``): nothing depends on the machine's speed. Every joint
 setpoint goes through ``SetpointMonitor`` (robot model and ``config/safety.yaml``): joint range,
 speed and acceleration limits on the finite differences, workspace, tool speed, and no jump
 away from the measured posture.
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_helpers import load_tool
 
 from dmp_handover.nodes.dmp_node import State
+from dmp_handover.testing import stress
 
 pytestmark = pytest.mark.ros
 
@@ -32,7 +32,6 @@ pytestmark = pytest.mark.ros
 
 
 
-stress = load_tool("stress")
 PERIOD_S = stress.PERIOD_NS * 1e-9
 HAND = np.array([0.55, 0.15, -0.3])  # a handover target in lwr_base (workspace, reachable)
 #: Convergence of the arm on a still hand: the DMP (tau 0.69 s) has converged to well under a

@@ -2,7 +2,7 @@
 
 ``human/hand`` and ``joint_states`` go to the graph (``dmp_node`` and ``lwr_driver``, the
 ``config/graph.yaml`` parameters) running in one process on a ``/clock`` the test advances by
-one control period per step (``tools/stress.py``'s ``SimGraph``): the runs are deterministic,
+one control period per step (``dmp_handover.testing.stress.SimGraph``): the runs are deterministic,
 so "a dropped message changes nothing" is checked bit for bit against a run without it. Every
 setpoint goes through ``SetpointMonitor`` (robot model, ``config/safety.yaml``).
 (``body_tracking_data`` and skeleton_adapter's parameters: test_skeleton_adapter.py.)
@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 import yaml
 from rclpy.parameter import Parameter
-from ros_helpers import load_tool
 
 from dmp_handover import cli
 from dmp_handover.dmp import DMP
@@ -26,6 +25,7 @@ from dmp_handover.nodes._runtime import run_node
 from dmp_handover.nodes.dmp_node import DmpNode, State
 from dmp_handover.nodes.lwr_driver import LwrDriver
 from dmp_handover.resources import config_file
+from dmp_handover.testing import stress
 
 pytestmark = pytest.mark.ros
 
@@ -33,7 +33,6 @@ pytestmark = pytest.mark.ros
 
 
 
-stress = load_tool("stress")
 JOINTS = list(stress.JOINT_NAMES)
 HAND = np.array([0.55, 0.15, -0.3])  # a handover target in lwr_base (workspace, reachable)
 #: The DMP (tau 0.69 s) has converged to well under a millimetre 1.5 s after its start; 5 mm

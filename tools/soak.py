@@ -9,7 +9,7 @@ as ``ros2 run`` starts them), on the wall clock, with the parameters of ``config
 namespace of their own (``/soak_<pid>``: nothing else on the ROS domain can cross-talk). This
 process publishes the partner's hand on ``human/hand`` at 100 Hz moving along a slow
 figure-eight through the handover region, calls ``dmp/start``, checks every joint setpoint with
-``tools/stress.py``'s ``SetpointMonitor`` (robot model and ``config/safety.yaml``) and samples
+``dmp_handover.testing.stress.SetpointMonitor`` (robot model and ``config/safety.yaml``) and samples
 dmp_node's resident memory every second. At the end both nodes get SIGINT.
 
 What a user relies on, and what is checked:
@@ -55,7 +55,6 @@ Exit status 0 when every check passes, 1 otherwise.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import os
 import re
@@ -93,14 +92,9 @@ NICENESS = -10
 
 
 def _load_stress():
-    name = "dmp_handover_stress"
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name("stress.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+    from dmp_handover.testing import stress
+
+    return stress
 
 
 def hand_at(t: float) -> np.ndarray:
