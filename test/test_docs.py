@@ -1,0 +1,70 @@
+"""The interface pages in docs/ stay true to the code: the CLI page to the parser, the
+metrics page to what evaluate and demo write."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import re
+from pathlib import Path
+
+from dmp_handover.cli import build_parser
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+PACKAGE = Path(__file__).resolve().parents[1] / "dmp_handover"
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def _documented_sections(text: str) -> dict[str, str]:
+    parts = re.split(r"^## `([a-z-]+)`\s*$", text, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2], strict=True))
+
+
+def test_every_subcommand_and_option_is_documented_and_nothing_else():
+    sections = _documented_sections((DOCS / "cli.md").read_text())
+    commands = _subcommands()
+    assert set(sections) == set(commands), "docs/cli.md sections vs dmp-handover's commands"
+    for name, sub in commands.items():
+        options = {s for a in sub._actions for s in a.option_strings if s.startswith("--")}
+        options.discard("--help")
+        positionals = {_positional(a) for a in sub._actions if not a.option_strings}
+        documented = set(re.findall(r"^\| `(--[a-z-]+)", sections[name], flags=re.M))
+        assert documented == options, f"docs/cli.md `{name}`: {documented} vs parser {options}"
+        rows = set(re.findall(r"^\| `([A-Z]+)", sections[name], flags=re.M))
+        assert rows == positionals, f"docs/cli.md `{name}` positionals: {rows} vs {positionals}"
+
+
+def _positional(action: argparse.Action) -> str:
+    """``BAG`` for ``bag`` and for ``bags`` taking several (``BAG ...`` in the page)."""
+    name = (action.metavar or action.dest).upper()
+    return name[:-1] if action.nargs in ("*", "+") and name.endswith("S") else name
+
+
+def _written_keys(path: Path, function: str) -> set[str]:
+    """String keys of the dict literals and ``update`` calls in ``function`` of ``path``."""
+    tree = ast.parse(path.read_text())
+    keys: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef) and node.name == function:
+            for inner in ast.walk(node):
+                if isinstance(inner, ast.Dict):
+                    keys |= {k.value for k in inner.keys
+                             if isinstance(k, ast.Constant) and isinstance(k.value, str)}
+    return keys
+
+
+def test_every_metrics_key_written_is_documented():
+    text = (DOCS / "metrics.md").read_text()
+    documented = set(re.findall(r"`([a-z_0-9]+)`", text))
+    evaluate = PACKAGE / "experiment" / "evaluate.py"
+    written = _written_keys(evaluate, "score_paths") | {"bag", "formulation", "onset_time_s",
+                                                          "exchange_time_s", "demo", "results"}
+    demo = PACKAGE / "orchestration"
+    written |= _written_keys(demo / "results.py", "demo_metrics")
+    written |= _written_keys(demo / "demo.py", "run_demo") - {"bag_replay"}
+    assert written - documented == set(), f"not in docs/metrics.md: {written - documented}"
