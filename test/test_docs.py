@@ -68,3 +68,21 @@ def test_every_metrics_key_written_is_documented():
     written |= _written_keys(demo / "results.py", "demo_metrics")
     written |= _written_keys(demo / "demo.py", "run_demo") - {"bag_replay"}
     assert written - documented == set(), f"not in docs/metrics.md: {written - documented}"
+
+
+def test_every_topic_and_service_of_the_nodes_is_on_the_ros_graph_page():
+    import sys
+
+    sys.path.insert(0, str(PACKAGE.parent / "tools"))
+    try:
+        import gen_node_docs
+    finally:
+        sys.path.pop(0)
+    text = (DOCS / "ros_graph.md").read_text()
+    names = set(re.findall(r"`/?([a-z_<>/]+)`", text))
+    missing = []
+    for doc in gen_node_docs.describe_nodes():
+        for topic in [*doc.publishes, *doc.subscribes, *doc.services]:
+            if topic.lstrip("/") not in names:
+                missing.append(f"{doc.executable}: {topic}")
+    assert not missing, f"not in docs/ros_graph.md: {missing}"
