@@ -86,3 +86,19 @@ def test_every_topic_and_service_of_the_nodes_is_on_the_ros_graph_page():
             if topic.lstrip("/") not in names:
                 missing.append(f"{doc.executable}: {topic}")
     assert not missing, f"not in docs/ros_graph.md: {missing}"
+
+
+def test_the_dmp_file_keys_are_documented(tmp_path):
+    import numpy as np
+    import yaml
+
+    from dmp_handover.dmp import DMP
+
+    t = np.linspace(0.0, 1.0, 200)
+    dmp = DMP.learn(t, np.column_stack([t**2, t]), n_basis=10)
+    data = yaml.safe_load(dmp.save(tmp_path / "d.yaml").read_text())
+    text = (DOCS / "dmp.md").read_text()
+    table = set(re.findall(r"^\| `([a-z_]+)`", text, flags=re.M))
+    assert set(data) == table, f"docs/dmp.md file keys vs save: {set(data) ^ table}"
+    nested = set(data["parameters"]) | set(data["demonstration"])
+    assert nested <= set(re.findall(r"`([A-Za-z_]+)`", text)), nested
