@@ -36,7 +36,7 @@ synchronised), at the largest constant deceleration that no joint's acceleration
 
 Conventions
 -----------
-``lwr_base`` (CONTRACTS.md section 3): origin at the receiver's shoulder (the robot's A2 axis),
+``lwr_base`` (docs/ros_graph.md): origin at the receiver's shoulder (the robot's A2 axis),
 z up, x horizontal toward the partner. The arm hangs from a mount whose flange is 0.31 m above
 the origin (``kinematics/urdf/lwr4plus.urdf``). Handover targets are typically
 x 0.2..0.7 m, y -0.4..0.4 m, z -0.6..-0.1 m.

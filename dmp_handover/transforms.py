@@ -213,7 +213,7 @@ def lwr_base_in_mocap(
 ) -> Transform:
     """The pose of ``lwr_base`` in ``mocap`` when the robot stands in for the receiver.
 
-    CONTRACTS.md section 3: the origin is the receiver's shoulder, z is up (the mocap z), x
+    docs/ros_graph.md: the origin is the receiver's shoulder, z is up (the mocap z), x
     points horizontally from the receiver's shoulder toward the giver's shoulder, y = z × x:
 
     .. math::

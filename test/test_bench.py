@@ -1,7 +1,7 @@
 """Smoke tests of ``dmp-handover bench``: the structure of bench.json and the table, not numbers.
 
 Timing is never asserted (speed is for the benchmark itself, on a shared machine); what is
-checked is what a user of bench.json relies on: every key of issue 7 is there with a status,
+checked is what a user of bench.json relies on: every key it documents is there with a status,
 its distribution, target and verdict; peers that are missing leave a note instead of failing;
 and the latency analysis attributes each hand message to the first setpoint computed from it.
 """

@@ -1,4 +1,4 @@
-"""The ROS user's path: ``colcon build`` lays the package out for ``ros2 run`` (issue 6).
+"""The ROS user's path: ``colcon build`` lays the package out for ``ros2 run``.
 
 Builds the source tree with colcon (from PyPI, in the venv) into a temporary directory, checks the
 install layout (every executable in ``lib/dmp_handover``, ``package.xml`` and the ament resource
@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
 PACKAGE = "dmp_handover"
 #: Node executables (console scripts of setup.py), the node name each one creates and a topic
-#: it publishes or subscribes once its constructor is done (CONTRACTS.md section 3): the sign
+#: it publishes or subscribes once its constructor is done (docs/ros_graph.md): the sign
 #: that it is up and running, not still starting.
 NODE_EXECUTABLES = {
     "skeleton_adapter": ("skeleton_adapter", "/human/hand"),

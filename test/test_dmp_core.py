@@ -1,4 +1,4 @@
-"""The DMP core (CONTRACTS.md §1, issue 2): the paper's claims, shown on the library.
+"""The DMP core (docs/dmp.md): the paper's claims, shown on the library.
 
 Tolerances come from the mathematics: exact identities (linearity, superposition) are checked
 to round-off (1e-9 of the amplitude), approximations with the bound derived next to them.

@@ -1,4 +1,4 @@
-"""Property-based tests of the DMP API (CONTRACTS.md section 1).
+"""Property-based tests of the DMP API (docs/dmp.md).
 
 The contract for every public call: finite inputs give finite outputs or a ValueError naming
 the argument; never another exception, never NaN or inf. Inputs range over what a user may

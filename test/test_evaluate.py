@@ -93,7 +93,7 @@ def test_drive_refuses_an_unknown_goal_at_start(reach_dmp):
 
 
 def test_decoupled_kv_follows_a_hand_moving_at_constant_speed(reach_dmp):
-    # CONTRACTS §1: kv = D removes the steady lag behind a goal moving at constant speed once
+    # docs/dmp.md: kv = D removes the steady lag behind a goal moving at constant speed once
     # w_g = 1. With kv = 0 the steady lag of tau v' = K (g - x) - D v with x' = g' is
     # e = D tau g' / K (tau = 1 s here); with kv = D it is 0.
     from dmp_handover.dmp import DMP

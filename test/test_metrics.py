@@ -1,4 +1,4 @@
-"""Metrics of CONTRACTS.md §5 against values computed by hand on tiny synthetic paths."""
+"""Metrics of docs/metrics.md against values computed by hand on tiny synthetic paths."""
 
 import numpy as np
 import pytest

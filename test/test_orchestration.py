@@ -1,4 +1,4 @@
-"""Building the graph from Python, one process or one process per node, and the demo (issue 6)."""
+"""Building the graph from Python, one process or one process per node, and the demo."""
 
 from __future__ import annotations
 
@@ -198,7 +198,7 @@ def test_demo_writes_the_contract_outputs(demo):
 
 @pytest.mark.slow
 def test_demo_robot_reaches_the_hand_along_the_evaluated_path(demo):
-    """End to end on the bundled demonstration, deterministic mode (issue 6 thresholds).
+    """End to end on the bundled demonstration, deterministic mode.
 
     The robot runs the same DMP as ``evaluate`` from the same start; it sees the giver's hand
     through the Kinect skeleton (latency, noise, One Euro filter) instead of the mocap marker,

@@ -1,5 +1,5 @@
 """The direct dispatcher of deterministic runs: rounds, message passing, timers on simulated
-time, services, and results equal to rclpy's executor (issue 7, docs/performance.md #10-#12)."""
+time, services, and results equal to rclpy's executor (docs/performance.md #10-#12)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The README's node reference is what the nodes declare (issue 6, documentation).
+"""The README's node reference is what the nodes declare.
 
 ``tools/gen_node_docs.py`` instantiates every node and writes its topics, services and
 parameters between the README's ``nodes`` markers; these tests fail when the README no longer
@@ -69,7 +69,7 @@ def test_the_documented_graph_has_every_node_and_the_contract_topics(docs, secti
     diagram = section.split("```mermaid", 1)[1].split("```", 1)[0]
     for node in names:
         assert node in diagram
-    # CONTRACTS.md section 3: who publishes and subscribes what.
+    # docs/ros_graph.md: who publishes and subscribes what.
     by_name = {d.executable: d for d in docs}
     assert "human/hand" in by_name["skeleton_adapter"].publishes
     assert {"human/hand", "joint_states"} <= set(by_name["dmp_node"].subscribes)

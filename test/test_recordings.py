@@ -1,4 +1,4 @@
-"""Recording I/O (CONTRACTS.md section 2): round trip, an independent reader, sqlite3, errors."""
+"""Recording I/O (docs/recordings.md): round trip, an independent reader, sqlite3, errors."""
 
 from __future__ import annotations
 

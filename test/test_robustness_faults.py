@@ -1,4 +1,4 @@
-"""Faults of issue 8: the driver restarting or its feedback lost mid-motion, the skeleton lost
+"""Faults: the driver restarting or its feedback lost mid-motion, the skeleton lost
 mid-motion, simulated time jumping back, SIGINT to the installed executables, and a short run
 of the adversarial stress script.
 

@@ -1,4 +1,4 @@
-"""Bad input of issue 8: ``human/hand``, ``joint_states``, parameters and files.
+"""Bad input: ``human/hand``, ``joint_states``, parameters and files.
 
 ``human/hand`` and ``joint_states`` go to the graph (``dmp_node`` and ``lwr_driver``, the
 ``config/graph.yaml`` parameters) running in one process on a ``/clock`` the test advances by

@@ -257,7 +257,7 @@ def synthetic_bags(tmp_path_factory):
 
 def test_replayed_recording_gives_the_givers_hand_in_lwr_base(ros, synthetic_bags):
     """End to end: bag_replay -> skeleton_adapter with the recording's camera pose, against the
-    giver's mocap hand expressed in lwr_base (CONTRACTS §3 frame). The Kinect hand joint is not
+    giver's mocap hand expressed in lwr_base (docs/ros_graph.md frame). The Kinect hand joint is not
     the mocap hand marker (a few cm apart) and lags slightly through the filter, but a wrong
     frame, a wrong camera convention or the wrong body would be off by the interpersonal scale
     (~1 m; the second bag holds a second, farther body): 0.1 m separates the two."""

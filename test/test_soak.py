@@ -1,4 +1,4 @@
-"""Soak (issue 8): dmp_node at 500 Hz on the wall clock for 30 s with a moving goal.
+"""Soak: dmp_node at 500 Hz on the wall clock for 30 s with a moving goal.
 
 ``tools/soak.py`` (the documented 10-minute run is ``python tools/soak.py``): ``lwr_driver``
 and ``dmp_node`` as their own processes with the parameters of ``config/``, the partner's hand

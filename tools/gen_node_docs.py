@@ -27,7 +27,7 @@ README = REPO / "README.md"
 BEGIN = "<!-- nodes:begin -->"
 END = "<!-- nodes:end -->"
 
-#: Executables documented, in the order of CONTRACTS.md section 3.
+#: Executables documented, in the order of docs/ros_graph.md.
 NODES = ("skeleton_adapter", "dmp_node", "lwr_driver", "bag_replay", "robot_recorder")
 #: What each node is, one line.
 SUMMARIES = {
@@ -249,7 +249,7 @@ FRAMES = [
     "| `mocap` | world of the recordings: floor between the two people, x from giver to "
     "receiver, z up | the recording |",
     "| `lwr_base` | robot base = the receiver's shoulder at the start of the recording, z up, x "
-    "horizontal toward the giver's shoulder (CONTRACTS.md §3) | `dmp_handover.transforms."
+    "horizontal toward the giver's shoulder (docs/ros_graph.md) | `dmp_handover.transforms."
     "lwr_base_in_mocap`; every robot topic and `human/hand` are in it |",
     "| `depth_camera_link` | the Kinect (x right, y down, z forward) | `skeleton_adapter`'s "
     "`camera_position`, `camera_orientation` (pose in `lwr_base`); the demo takes it from the "

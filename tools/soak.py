@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Soak of dmp_node at 500 Hz on the wall clock with a moving goal (issue 8).
+"""Soak of dmp_node at 500 Hz on the wall clock with a moving goal.
 
     python tools/soak.py                  # 10 minutes
     python tools/soak.py --seconds 60

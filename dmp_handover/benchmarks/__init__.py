@@ -1,4 +1,4 @@
-"""The pieces of ``dmp-handover bench`` (issue 7): timing, the DMP core and its peers, the IK,
+"""The pieces of ``dmp-handover bench``: timing, the DMP core and its peers, the IK,
 the ROS control loop, and the two pipelines (``evaluate``, ``demo``).
 
 :func:`dmp_handover.bench.run_bench` runs them all and writes ``bench.json``; each module here

@@ -1,6 +1,6 @@
 """Benchmarks of the DMP core and the IK, against movement_primitives and pydmps.
 
-Same inputs for every library (issue 7): a 3-D demonstration of 1000 samples over 1 s, 50 basis
+Same inputs for every library: a 3-D demonstration of 1000 samples over 1 s, 50 basis
 functions, dt = 1 ms. The demonstration is a minimum-jerk reach of 0.43 m with a sideways bow
 (the shape of a handover reach); the moving goal is that reach's end point circling at 0.5 Hz
 with a 5 cm radius and bobbing vertically, about 0.16 m/s (a hand hesitating near the exchange).
@@ -17,7 +17,7 @@ import numpy as np
 from dmp_handover.benchmarks import peers
 from dmp_handover.benchmarks.timing import Stats, interleaved, time_calls
 
-#: The common inputs of issue 7.
+#: The common inputs.
 N_SAMPLES = 1000
 DURATION_S = 1.0
 N_BASIS = 50

@@ -1,4 +1,4 @@
-"""The DMP core: pure numpy/scipy, no ROS (CONTRACTS.md section 1).
+"""The DMP core: pure numpy/scipy, no ROS (docs/dmp.md).
 
 One module per concept: :mod:`.phase` (canonical system, eq 4), :mod:`.basis` (Gaussian basis
 and forcing term, eq 2, 3, 8), :mod:`.weighting` (eq 9 and Fig 4), :mod:`.formulations`

@@ -1,4 +1,4 @@
-"""The DMP: learning from one demonstration, rollout, online stepping, YAML (CONTRACTS §1)."""
+"""The DMP: learning from one demonstration, rollout, online stepping, YAML (docs/dmp.md)."""
 
 from __future__ import annotations
 
@@ -130,7 +130,7 @@ class DMP:
             Weighting function of eq 9 in normalised time (decoupled), sigma > 0.
         kv : float
             Goal-velocity gain of eq 11 (decoupled only), in the time-scaled units of
-            CONTRACTS.md: ``kv = D`` removes the lag behind a goal at constant speed.
+            docs/dmp.md: ``kv = D`` removes the lag behind a goal at constant speed.
         metadata : mapping, optional
             Free information stored with the DMP (source recording, frame, ...).
 

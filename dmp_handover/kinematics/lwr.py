@@ -1,6 +1,6 @@
 """The KUKA LWR 4+ of dmp_handover: its URDF loaded in Pinocchio, limits, tool, postures, IK.
 
-``lwr_base`` is the receiver's shoulder (CONTRACTS.md section 3: z up, x horizontal toward the
+``lwr_base`` is the receiver's shoulder (docs/ros_graph.md: z up, x horizontal toward the
 partner) and the arm hangs from it (see the URDF's header for the mount and the sources of every
 number). The tool is "the hand that holds the object": a frame fixed to the flange, by default
 0.1 m along the flange z axis with the flange's orientation, so its z axis is the approach

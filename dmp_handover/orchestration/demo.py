@@ -28,7 +28,8 @@ from dmp_handover.orchestration.results import (
 
 @dataclass
 class DemoSetup:
-    """Where everything stands for a replay of one recording (CONTRACTS.md sections 2, 3)."""
+    """Where everything stands for a replay of one recording (docs/recordings.md,
+    docs/ros_graph.md)."""
 
     bag: Path
     base_in_mocap: Any  # Transform: lwr_base in mocap (the receiver's shoulder)
@@ -47,7 +48,7 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
     """Place the robot and the camera for a replay of ``bag``.
 
     - ``lwr_base`` at the receiver's shoulder at the start of the recording, z up, x toward the
-      giver's shoulder (CONTRACTS.md section 3), computed as ``dmp-handover learn`` and
+      giver's shoulder (docs/ros_graph.md), computed as ``dmp-handover learn`` and
       ``evaluate`` do (:func:`dmp_handover.experiment.learn.robot_frame_in_mocap`);
     - the camera from the recording's ``camera_in_mocap`` when it has one (section 2), else
       the configuration's ``camera_in_lwr_base``;
@@ -159,7 +160,7 @@ def run_demo(
     ``DIR/robot``. The replay is deterministic (simulated time advanced by
     ``demo.clock_step_s`` per step, every callback run before the next step, by a
     :class:`DirectDispatcher`) so the result does not depend on the machine's speed. Then the
-    robot's tool path is compared with the recorded receiver (CONTRACTS.md section 5) and with
+    robot's tool path is compared with the recorded receiver (docs/metrics.md) and with
     ``evaluate``'s path of the same formulation on the same recording.
 
     Parameters

@@ -110,7 +110,7 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     return stats, dmp, formulation_label(dmp)
 
 
-#: A topic each node creates at the end of its constructor (CONTRACTS.md section 3): once the
+#: A topic each node creates at the end of its constructor (docs/ros_graph.md): once the
 #: ROS graph shows it, the node is running.
 READY_TOPICS = {
     "skeleton_adapter": "human/hand", "dmp_node": "lwr/joint_trajectory",

@@ -79,7 +79,7 @@ def read_robot_run(path: Path, first_ns: int, joint_names: tuple[str, ...]) -> R
 
 
 def demo_metrics(setup: DemoSetup, run: RobotRun, dmp, label: str) -> tuple[dict, Any]:
-    """CONTRACTS.md section 5 for the robot's tool path, in ``lwr_base`` like ``evaluate``."""
+    """docs/metrics.md for the robot's tool path, in ``lwr_base`` like ``evaluate``."""
     from dmp_handover.experiment import metrics
     from dmp_handover.experiment.evaluate import load_trial, run_trial
 

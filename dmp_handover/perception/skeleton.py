@@ -1,7 +1,7 @@
 """Reading the Kinect-like skeleton: validating markers, grouping them into bodies, picking the
 partner and the partner's hand.
 
-The input follows CONTRACTS.md section 2 (the Azure Kinect ROS driver's ``body_tracking_data``):
+The input follows docs/recordings.md (the Azure Kinect ROS driver's ``body_tracking_data``):
 one marker per joint, ``id = body_id * 100 + joint``, positions in ``depth_camera_link``. This
 module is ROS-free: the node turns each ``visualization_msgs/Marker`` into a :class:`JointMarker`.
 """

@@ -1,4 +1,4 @@
-"""Handover recordings: the bag contract (CONTRACTS.md section 2), reading, writing, synthesis.
+"""Handover recordings: the bag format (docs/recordings.md), reading, writing, synthesis.
 
 >>> from dmp_handover.recordings import load_recording, bundled_recordings
 >>> demo_path, others = bundled_recordings()                       # doctest: +SKIP

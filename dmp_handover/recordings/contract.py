@@ -1,4 +1,4 @@
-"""Names and types of the recording format (CONTRACTS.md section 2).
+"""Names and types of the recording format (docs/recordings.md).
 
 One place for the topic names, message types and frames that every writer and reader of a
 handover recording uses.
@@ -33,7 +33,7 @@ def mocap_topic(subject: str, segment: str) -> str:
 
 
 def expected_type(topic: str) -> str | None:
-    """The message type CONTRACTS.md section 2 fixes for ``topic``, or None for a free topic."""
+    """The message type docs/recordings.md fixes for ``topic``, or None for a free topic."""
     if MOCAP_TOPIC_PATTERN.match(topic):
         return POSE_STAMPED
     if topic == SKELETON_TOPIC:

@@ -1,4 +1,4 @@
-"""Loading a handover recording that follows CONTRACTS.md section 2 into numpy arrays.
+"""Loading a handover recording that follows docs/recordings.md into numpy arrays.
 
 :func:`load_recording` reads any rosbag2 bag of the contract (written by this project or not,
 MCAP or sqlite3) and returns a :class:`Recording`: one :class:`MarkerTrack` per motion-capture
@@ -175,7 +175,7 @@ class SkeletonTrack:
 
 @dataclass(frozen=True, eq=False)
 class Recording:
-    """A loaded handover recording (CONTRACTS.md section 2).
+    """A loaded handover recording (docs/recordings.md).
 
     Attributes
     ----------
@@ -742,7 +742,7 @@ def load_recording(
     skeleton: bool = True,
     cache: bool = True,
 ) -> Recording:
-    """Load a handover recording (CONTRACTS.md section 2) from a rosbag2 bag.
+    """Load a handover recording (docs/recordings.md) from a rosbag2 bag.
 
     The bag is read with ``rosbags.rosbag2.Reader`` and the ROS 2 Jazzy message definitions
     when its types are Jazzy's (else with ``rosbags``' ``AnyReader`` and the definitions

@@ -4,8 +4,8 @@ The graph (``skeleton_adapter``, ``dmp_node``, ``lwr_driver``, their configurati
 ``config/``) runs in this process on a simulated ``/clock`` that this script advances by one
 control period (2 ms) per step, running every callback before the next step: what happens does
 not depend on the machine's speed, and a seed reproduces a run exactly (up to where the wall-clock
-budget ends it). For a bounded time it sends, at random (seeded), every kind of bad input of
-issue 8 at once:
+budget ends it). For a bounded time it sends, at random (seeded), every kind of bad input
+below at once:
 
 - ``human/hand``: NaN and inf fields, absurd positions (1e6 m), wrong and empty ``frame_id``,
   stamps out of order and far in the future, bursts at 5 kHz, a hand that teleports by a metre;
@@ -73,7 +73,7 @@ SKELETON_EVERY_STEPS = 17
 #: absolute is a thousand times that and a million times smaller than any real excess.
 RELATIVE_SLACK = 1e-9
 ABSOLUTE_SLACK = 1e-12
-#: Joint names of the LWR in CONTRACTS.md section 3 order.
+#: Joint names of the LWR in the order of docs/ros_graph.md.
 JOINT_NAMES = ("lwr_a1_joint", "lwr_a2_joint", "lwr_e1_joint", "lwr_a3_joint", "lwr_a4_joint",
                "lwr_a5_joint", "lwr_a6_joint")  # fmt: skip
 

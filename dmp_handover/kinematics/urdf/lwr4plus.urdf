@@ -22,7 +22,7 @@
   Mount (dmp_handover specific)
   The robot stands in for the receiver's arm, "mounted onto a vertical structure to resemble the
   configuration of a human shoulder and arm" (Prada et al.). `lwr_base` is the receiver's
-  shoulder (CONTRACTS.md section 3: z up, x horizontal toward the partner). The arm HANGS from
+  shoulder (docs/ros_graph.md: z up, x horizontal toward the partner). The arm HANGS from
   it: `lwr_link_0` is turned upside down (rpy = 0 pi 0, link z down, link x backward) and placed
   0.3105 m above `lwr_base`, so that the A2 axis (the robot's own shoulder) passes through the
   `lwr_base` origin. At q = 0 the arm hangs straight down, flange 0.868 m below the shoulder;
