@@ -113,6 +113,9 @@ def mark_called(timer: Any) -> None:
     ahead = until + period
     if ahead <= 0 and period > 0:
         ahead += (-ahead // period + 1) * period  # the first whole period after now
+    if ahead == period:  # on time (the deterministic replay's case): one reset does it
+        timer.reset()
+        return
     timer.timer_period_ns = max(0, ahead)
     try:
         timer.reset()
