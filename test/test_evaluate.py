@@ -9,7 +9,7 @@ from dmp_handover.experiment import report
 from dmp_handover.experiment.evaluate import DmpSettings, drive
 
 FIELDS = {"bag", "formulation", "rmse_m", "final_error_m", "reversal_m", "time_to_goal_s",
-          "peak_speed_mps"}
+          "peak_speed_mps", "final_error_to_partner_m", "peak_speed_ratio", "arrival_time_error_s"}
 
 
 @pytest.fixture(scope="module")
@@ -286,7 +286,7 @@ def test_metrics_json_has_every_field_for_every_sequence_and_formulation(evaluat
     data = json.loads(evaluation.metrics_file.read_text())
     demo, others = bundled_bags
     assert data["demo"] == str(demo)
-    assert len(data["results"]) == 4 * len(others)
+    assert len(data["results"]) == len(report.FORMULATIONS) * len(others)
     for row in data["results"]:
         assert FIELDS <= set(row)
         assert row["formulation"] in report.FORMULATIONS

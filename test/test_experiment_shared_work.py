@@ -68,7 +68,8 @@ def test_scoring_paths_together_equals_scoring_each(setup):
 def test_evaluate_trials_with_and_without_given_plans(setup):
     base, _, trials = setup
     settings = evaluate.DEFAULT_SETTINGS
-    plans = [evaluate.plan_trial(t) for t in trials]
+    offset = evaluate.exchange_offset_of(base)
+    plans = [evaluate.plan_trial(t, goal_offset=offset) for t in trials]
     rows, _ = evaluate.evaluate_trials(base, trials, settings)
     assert evaluate.evaluate_trials(base, trials, settings, plans=plans)[0] == rows
     only = evaluate.evaluate_trials(base, trials, settings, ("decoupled",))[0]

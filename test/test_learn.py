@@ -129,7 +129,13 @@ def test_exchange_time_falls_back_to_the_closest_approach_of_the_hands():
     rec = SimpleNamespace(exchange_time=None, marker=lambda who, segment: tracks[who])
     time, source = exchange_time_of(rec)
     assert source == "closest approach"
-    assert time == pytest.approx(1.2, abs=0.011)  # one sample period
+    # the hands have met when they first come within EXCHANGE_TOLERANCE_M of their closest
+    # approach (0.05 m at 1.2 s): 1 - 0.95 s(u) <= 0.05 + tol, solved on the same samples
+    from dmp_handover.perception.segmentation import EXCHANGE_TOLERANCE_M
+
+    met = t[np.argmax(1.0 - 0.95 * mj(t / 1.2) <= 0.05 + EXCHANGE_TOLERANCE_M + 1e-12)]
+    assert 1.0 < met < 1.2
+    assert time == pytest.approx(met, abs=0.011)  # one sample period
 
 
 def test_unknown_subject_is_refused(bundled_bags, tmp_path):

@@ -42,11 +42,17 @@ from dmp_handover.experiment.learn import (
     extract_demonstration,
     load_for_experiment,
     low_pass,
+    reach_onset,
     robot_frame_in_mocap,
 )
-from dmp_handover.perception import detect_onset
+from dmp_handover.experiment.results import Result, Scores
+from dmp_handover.experiment.variants import DMP_VARIANTS, REPLAY, VARIANTS, WITH_GOAL_VELOCITY
 
-FORMULATIONS = ("original", "bio", "decoupled", "decoupled_kv")
+#: The DMP formulations of the experiment (:data:`~.variants.DMP_VARIANTS`).
+FORMULATIONS = DMP_VARIANTS
+
+#: The arrival of ``arrival_time_error_s``: within this of where the path ends (m).
+ARRIVAL_TOLERANCE_M = 0.02
 
 #: Integration step of the DMP while driving it (s): 500 Hz, a control-loop rate.
 DEFAULT_DT = 0.002
@@ -116,6 +122,8 @@ class Trial:
     exchange_from: str  # "exchange_time" or "closest approach"
     end_time: float  # end of the run: exchange + RUN_AFTER_EXCHANGE_S, within the giver track
     partner_peak_speed: float  # receiver's peak speed over [onset, exchange] (m/s, low-passed)
+    already_moving: bool = False  # the receiver moved from the first sample on
+    pair: int | None = None  # the recording's pair of people (info "pair"), if known
 
 
 @dataclass(frozen=True)
@@ -144,14 +152,25 @@ def load_trial(path: Path) -> Trial:
         If the bag cannot be read, lacks a hand or shoulder topic, the receiver never moves, or
         the giver is not observed from the receiver's onset to the exchange.
     """
-    rec = load_for_experiment(path)
+    return trial_of_recording(load_for_experiment(path), path)
+
+
+def trial_of_recording(rec, path: Path | str | None = None) -> Trial:
+    """:func:`load_trial` of a loaded :class:`~dmp_handover.recordings.Recording` (e.g. the
+    in-memory import of a KTH file, :meth:`~dmp_handover.recordings.kth.KthHandover.recording`).
+
+    The receiver's onset is :func:`~dmp_handover.experiment.learn.reach_onset` (held frames
+    dropped, fidgeting skipped, a receiver already moving starts at the first sample).
+    """
+    path = rec.path if path is None else path
     to_robot = robot_frame_in_mocap(rec, "receiver").inverse()
     receiver = rec.marker("receiver", "hand")
     giver = rec.marker("giver", "hand")
-    onset = detect_onset(receiver.t, receiver.position)
-    if onset is None:
-        raise RecordingError(f"{path}: no motion of the receiver's hand found")
     exchange, exchange_from = exchange_time_of(rec)
+    reach = reach_onset(receiver, exchange)
+    if reach is None:
+        raise RecordingError(f"{path}: no motion of the receiver's hand found")
+    onset = reach.time
     if exchange <= onset + 0.1:
         raise RecordingError(
             f"{path}: the receiver starts moving at {onset:.2f} s, not before the exchange at "
@@ -177,6 +196,8 @@ def load_trial(path: Path) -> Trial:
         exchange_from=exchange_from,
         end_time=float(min(exchange + RUN_AFTER_EXCHANGE_S, giver.t[-1])),
         partner_peak_speed=metrics.peak_speed(receiver.t[approach], smooth[approach]),
+        already_moving=reach.already_moving,
+        pair=(rec.info or {}).get("pair"),
     )
 
 
@@ -192,6 +213,7 @@ def drive(
     cutoff_hz: float = GOAL_VELOCITY_CUTOFF_HZ,
     include_times: Sequence[float] = (),
     online: bool = False,
+    goal_offset: ArrayLike | None = None,
 ) -> DrivenPath:
     """Run a DMP with an observed hand as its moving goal, causally, as a control loop would.
 
@@ -234,6 +256,10 @@ def drive(
         Step the online integrator (``dmp.start()``, ``it.step()``, as the DMP node does)
         instead of one :meth:`DMP.rollout` over the same held goal and goal-velocity samples
         (the default: several times faster, the same result to round-off).
+    goal_offset : array_like, shape (d,), optional
+        Added to every observed sample before it becomes the goal: the exchange offset (the
+        robot's hand relative to the partner's at the exchange, ``metadata["exchange_offset"]``
+        of a learned DMP). None: zero, the goal is the observed hand (the paper).
 
     Returns
     -------
@@ -248,7 +274,8 @@ def drive(
         If the observed hand starts after ``t_start`` or ``dt``/times are inconsistent.
     """
     inputs = _drive_inputs(
-        t_observed, observed, t_start, t_end, dt, goal_velocity, cutoff_hz, include_times
+        t_observed, _offset(observed, goal_offset), t_start, t_end, dt, goal_velocity,
+        cutoff_hz, include_times,
     )
     start = np.asarray(x0, dtype=float)
     if not online:
@@ -261,6 +288,30 @@ def drive(
     for k in range(n_steps):
         path[k + 1] = it.step(float(inputs.steps[k]), goals[k], goal_velocity=velocities[k])
     return DrivenPath(times, path)
+
+
+def _offset(observed: ArrayLike, goal_offset: ArrayLike | None) -> NDArray:
+    """The observed hand plus the exchange offset (the goal of :func:`drive`)."""
+    obs = np.asarray(observed, dtype=float)
+    if goal_offset is None:
+        return obs
+    offset = np.asarray(goal_offset, dtype=float).reshape(-1)
+    if obs.ndim != 2 or offset.shape != (obs.shape[1],) or not np.all(np.isfinite(offset)):
+        raise ValueError(
+            f"goal_offset: expected {obs.shape[-1]} finite values, got {offset.tolist()}"
+        )
+    return obs + offset
+
+
+def exchange_offset_of(dmp) -> NDArray:
+    """``metadata["exchange_offset"]`` of a learned DMP (m, its frame), zeros when absent."""
+    value = (getattr(dmp, "metadata", None) or {}).get("exchange_offset")
+    if value is None:
+        return np.zeros(3)
+    offset = np.asarray(value, dtype=float).reshape(-1)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise InputError(f"exchange_offset: expected 3 finite values (m), got {value!r}")
+    return offset
 
 
 @dataclass(frozen=True)
@@ -340,15 +391,19 @@ def formulation_dmps(base, settings: DmpSettings) -> dict:
     """
     common = dict(K=settings.K, D=settings.D, alpha=settings.alpha, mu=settings.mu,
                   sigma=settings.sigma, n_basis=settings.n_basis)
+    from dmp_handover.experiment.variants import formulation_of
+
     return {
-        "original": base.with_parameters(formulation="original", kv=0.0, **common),
-        "bio": base.with_parameters(formulation="bio", kv=0.0, **common),
-        "decoupled": base.with_parameters(formulation="decoupled", kv=0.0, **common),
-        "decoupled_kv": base.with_parameters(formulation="decoupled", kv=settings.kv, **common),
+        name: base.with_parameters(
+            formulation=formulation_of(name),
+            kv=settings.kv if name == WITH_GOAL_VELOCITY else 0.0, **common,
+        )
+        for name in DMP_VARIANTS
     }
 
 
-def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT) -> DrivenPath:
+def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT,
+              goal_offset: ArrayLike | None = None) -> DrivenPath:  # fmt: skip
     """Drive one DMP with one trial's giver hand, from the receiver's onset to the run's end.
 
     The start position is the receiver's hand at its onset (de-noised, as the robot knows its
@@ -364,6 +419,7 @@ def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT) -> Dr
         dt=dt,
         goal_velocity=formulation == "decoupled_kv",
         include_times=(trial.exchange_time,),
+        goal_offset=goal_offset,
     )
 
 
@@ -387,10 +443,13 @@ class TrialPlan:
     estimated: _DriveInputs | None  # goal velocity estimated (decoupled_kv), if planned
 
 
-def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True) -> TrialPlan:
-    """The :class:`TrialPlan` of a trial (with the goal-velocity estimate if ``goal_velocity``)."""
+def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True,
+               goal_offset: ArrayLike | None = None) -> TrialPlan:  # fmt: skip
+    """The :class:`TrialPlan` of a trial (with the goal-velocity estimate if ``goal_velocity``;
+    ``goal_offset`` as for :func:`drive`)."""
     inputs = _drive_inputs(
-        trial.t_giver, trial.giver, trial.onset_time, trial.end_time, dt, goal_velocity,
+        trial.t_giver, _offset(trial.giver, goal_offset), trial.onset_time, trial.end_time, dt,
+        goal_velocity,
         GOAL_VELOCITY_CUTOFF_HZ, (trial.exchange_time,),
     )
     if not goal_velocity:
@@ -415,23 +474,48 @@ def approach_part(trial: Trial, path: DrivenPath) -> DrivenPath:
     return DrivenPath(path.t[inside], path.position[inside])
 
 
-def score(trial: Trial, path: DrivenPath) -> dict:
+def replay_path(base, trial: Trial, plan: TrialPlan) -> DrivenPath:
+    """The ``replay`` baseline: the demonstration's path shifted to the trial's start, no DMP.
+
+    .. math::
+
+        x(t) = x_0 + y_{demo}(\\min(t - t_{onset}, \\tau)) - y_{demo}(0)
+
+    on the plan's time grid (the demonstration interpolated linearly, held at its end after
+    tau): what a robot that ignores the partner's hand and repeats the demonstrated motion
+    would do. Every DMP number is to be read against it.
+    """
+    times = plan.held.times
+    elapsed = np.clip(times - trial.onset_time, 0.0, float(base.demo_t[-1]))
+    y = np.asarray(base.demo_y, dtype=float).reshape(len(base.demo_t), -1)
+    shape = np.column_stack([np.interp(elapsed, base.demo_t, y[:, k]) for k in range(y.shape[1])])
+    return DrivenPath(times, plan.x0 + shape - y[0])
+
+
+def score(trial: Trial, path: DrivenPath, goal_offset: ArrayLike | None = None) -> Scores:
     """The metrics of CONTRACTS.md §5 for one generated path (see :mod:`metrics`).
 
     - ``rmse_m``: over the approach, onset to exchange (the recorded partner's response; after
       the exchange both humans hold the object).
-    - ``final_error_m``: at the exchange.
-    - ``reversal_m``, ``peak_speed_mps``, ``time_to_goal_s``: over the whole run, which goes on
-      :data:`RUN_AFTER_EXCHANGE_S` after the exchange: the robot's motion does not stop when
-      the humans' hands meet, and a reversal (the overshoot of Fig 6) or a late catch-up
-      often happens just after it; cutting the path at the exchange would hide them.
+    - ``final_error_m``: at the exchange, to the goal (the giver's hand plus ``goal_offset``).
+    - ``reversal_m``, ``peak_speed_mps``, ``time_to_goal_s`` (to the goal): over the whole run,
+      which goes on :data:`RUN_AFTER_EXCHANGE_S` after the exchange: the robot's motion does
+      not stop when the humans' hands meet, and a reversal (the overshoot of Fig 6) or a late
+      catch-up often happens just after it; cutting the path at the exchange would hide them.
+    - ``final_error_to_partner_m``: to the recorded receiver's hand at the exchange (both
+      de-noised): where a human taker's hand actually was.
+    - ``peak_speed_ratio``: ``peak_speed_mps`` / the receiver's peak speed over the approach.
+    - ``arrival_time_error_s``: the first time from which the path stays within
+      :data:`ARRIVAL_TOLERANCE_M` of where it ends, minus the exchange time (negative: it
+      arrived before the human took the object); None if it never settles before its end.
     - extra: ``reversal_per_axis_m`` (x, y, z of ``lwr_base``), the partner's peak speed and
       time to the exchange.
     """
-    return score_paths(trial, [path])[0]
+    return score_paths(trial, [path], goal_offset)[0]
 
 
-def score_paths(trial: Trial, paths: Sequence[DrivenPath]) -> list[dict]:
+def score_paths(trial: Trial, paths: Sequence[DrivenPath],
+                goal_offset: ArrayLike | None = None) -> list[Scores]:  # fmt: skip
     """:func:`score` of several paths of one trial (e.g. its formulations), in order.
 
     Paths on one time grid (all the paths of a :class:`TrialPlan`) share the reference parts
@@ -442,28 +526,37 @@ def score_paths(trial: Trial, paths: Sequence[DrivenPath]) -> list[dict]:
         return []
     t = paths[0].t
     if not all(p.t is t or np.array_equal(p.t, t) for p in paths[1:]):
-        return [row for p in paths for row in score_paths(trial, [p])]
+        return [row for p in paths for row in score_paths(trial, [p], goal_offset)]
     positions = [p.position for p in paths]
+    goal = _offset(trial.giver, goal_offset)
     approach = t <= trial.exchange_time + 1e-9  # approach_part
     rmse = metrics.rmse_many(t[approach], [x[approach] for x in positions], trial.t_receiver,
                              trial.receiver)
-    final = metrics.final_error_many(t, positions, trial.t_giver, trial.giver,
-                                     trial.exchange_time)
-    to_goal = metrics.time_to_goal_many(t, positions, trial.t_giver, trial.giver,
+    final = metrics.final_error_many(t, positions, trial.t_giver, goal, trial.exchange_time)
+    to_partner = metrics.final_error_many(t, positions, trial.t_receiver, trial.receiver,
+                                          trial.exchange_time)
+    to_goal = metrics.time_to_goal_many(t, positions, trial.t_giver, goal,
                                         t_start=trial.onset_time)
     rows = []
     for k, x in enumerate(positions):
         per_axis = [metrics.reversal(x[:, j]) for j in range(x.shape[1])]
-        rows.append({
-            "rmse_m": rmse[k],
-            "final_error_m": final[k],
-            "reversal_m": float(sum(per_axis)),
-            "time_to_goal_s": to_goal[k],
-            "peak_speed_mps": metrics.peak_speed(t, x),
-            "reversal_per_axis_m": per_axis,
-            "partner_peak_speed_mps": trial.partner_peak_speed,
-            "partner_time_to_exchange_s": trial.exchange_time - trial.onset_time,
-        })
+        peak = metrics.peak_speed(t, x)
+        away = np.linalg.norm(x - x[-1], axis=1) > ARRIVAL_TOLERANCE_M
+        settled = int(np.flatnonzero(away)[-1]) + 1 if away.any() else 0
+        arrival = float(t[settled]) - trial.exchange_time if settled < len(t) - 1 else None
+        rows.append(Scores(
+            rmse_m=rmse[k],
+            final_error_m=final[k],
+            reversal_m=float(sum(per_axis)),
+            time_to_goal_s=to_goal[k],
+            peak_speed_mps=peak,
+            reversal_per_axis_m=per_axis,
+            partner_peak_speed_mps=trial.partner_peak_speed,
+            partner_time_to_exchange_s=trial.exchange_time - trial.onset_time,
+            final_error_to_partner_m=to_partner[k],
+            peak_speed_ratio=peak / trial.partner_peak_speed,
+            arrival_time_error_s=arrival,
+        ))
     return rows
 
 
@@ -471,41 +564,51 @@ def evaluate_trials(
     base,
     trials: Sequence[Trial],
     settings: DmpSettings,
-    formulations: Sequence[str] = FORMULATIONS,
+    formulations: Sequence[str] = VARIANTS,
     dt: float = DEFAULT_DT,
     progress: bool = False,
     keep_paths: bool = False,
     plans: Sequence[TrialPlan] | None = None,
-) -> tuple[list[dict], dict]:
-    """Metrics of every (trial, formulation); optionally the generated paths.
+    goal_offset: ArrayLike | None = None,
+    extra: dict | None = None,
+) -> tuple[list[Result], dict]:
+    """Metrics of every (trial, variant); optionally the generated paths.
 
-    ``plans`` (:func:`plan_trial` of each trial at ``dt``, in order) are made here when not
-    given; :func:`sweep` passes them so that they are made once for all its settings.
+    ``plans`` (:func:`plan_trial` of each trial at ``dt`` with ``goal_offset``, in order) are
+    made here when not given; :func:`sweep` passes them so that they are made once for all its
+    settings. ``goal_offset`` is the exchange offset added to the observed hand (default: the
+    base DMP's ``metadata["exchange_offset"]``, zeros when absent). ``extra`` fields go into
+    every row (``design``, ``demo``).
 
     Returns
     -------
-    rows : list of dict
+    rows : list of Result
         ``metrics.json`` result rows (plus ``onset_time_s``, ``exchange_time_s``).
     paths : dict
-        ``(trial name, formulation) -> DrivenPath`` if ``keep_paths``, else empty.
+        ``(trial name, variant) -> DrivenPath`` if ``keep_paths``, else empty.
     """
     from tqdm import tqdm
 
+    offset = exchange_offset_of(base) if goal_offset is None else np.asarray(goal_offset, float)
     if plans is None:
-        plans = [plan_trial(t, dt, goal_velocity="decoupled_kv" in formulations) for t in trials]
+        plans = [plan_trial(t, dt, goal_velocity=WITH_GOAL_VELOCITY in formulations,
+                            goal_offset=offset) for t in trials]  # fmt: skip
     if len(plans) != len(trials):
         raise ValueError(f"plans: expected one per trial ({len(trials)}), got {len(plans)}")
     dmps = formulation_dmps(base, settings)
+    fields = {"exchange_offset_m": [float(v) for v in offset], **(extra or {})}
     rows, paths = [], {}
     for trial, plan in tqdm(
         list(zip(trials, plans, strict=True)), desc="evaluate", unit="seq",
         disable=not progress, file=sys.stderr,
     ):
-        driven = [run_planned(dmps[name], plan, name) for name in formulations]
-        for name, path, scores in zip(formulations, driven, score_paths(trial, driven),
-                                      strict=True):
-            rows.append({"bag": str(trial.path), "formulation": name, **scores,
-                         "onset_time_s": trial.onset_time, "exchange_time_s": trial.exchange_time})
+        driven = [replay_path(base, trial, plan) if name == REPLAY
+                  else run_planned(dmps[name], plan, name) for name in formulations]
+        for name, path, scores in zip(formulations, driven,
+                                      score_paths(trial, driven, offset), strict=True):
+            rows.append(Result.of(str(trial.path), name, scores, onset_time_s=trial.onset_time,
+                                  exchange_time_s=trial.exchange_time, pair=trial.pair,
+                                  **fields))
             if keep_paths:
                 paths[(trial.name, name)] = path
     return rows, paths
@@ -580,7 +683,7 @@ def best_row(aggregates: Sequence[dict], objective: str = "rmse",
 
 def sweep(
     base, trials: Sequence[Trial], settings: DmpSettings, dt: float = DEFAULT_DT,
-    progress: bool = False,
+    progress: bool = False, goal_offset: ArrayLike | None = None,
 ) -> list[SweepResult]:
     """Sweeps of K, damping ratio, kv/D (and, informational, mu) around ``settings``.
 
@@ -599,13 +702,15 @@ def sweep(
     ]
     total = sum(len(values) for _, values, _, _, _ in plan)
     bar = tqdm(total=total, desc="sweep", unit="cfg", disable=not progress, file=sys.stderr)
-    plans = [plan_trial(trial, dt) for trial in trials]  # the same for every setting
+    offset = exchange_offset_of(base) if goal_offset is None else goal_offset
+    plans = [plan_trial(trial, dt, goal_offset=offset) for trial in trials]  # every setting
     out = []
     for label, values, field_name, formulations, objective in plan:
         configs, aggs = [], []
         for value in values:
             cfg = replace(settings, **{field_name: value})
-            rows, _ = evaluate_trials(base, trials, cfg, formulations, dt, plans=plans)
+            rows, _ = evaluate_trials(base, trials, cfg, formulations, dt, plans=plans,
+                                      goal_offset=offset)
             configs.append(cfg)
             aggs.append({f: _aggregate(rows, f) for f in formulations})
             bar.update()
@@ -637,6 +742,17 @@ def resolve_bags(bags: Sequence[Path] | None, demo: Path | None) -> tuple[Path, 
     return Path(demo), bags
 
 
+def load_source(path: Path):
+    """A recording for the experiment: a bag (:func:`load_for_experiment`), or a KTH source
+    (a processed CSV file or a raw handover folder) imported in memory, without a bag
+    (:meth:`dmp_handover.recordings.kth.KthHandover.recording`, the default scale)."""
+    from dmp_handover.recordings.kth import is_kth_source, read_source
+
+    if is_kth_source(path):
+        return read_source(path).recording()
+    return load_for_experiment(path)
+
+
 @dataclass
 class Evaluation:
     """Everything ``run_evaluation`` computed."""
@@ -644,7 +760,7 @@ class Evaluation:
     demo: Demonstration
     trials: list[Trial]
     settings: DmpSettings
-    rows: list[dict]
+    rows: list[Result]
     paths: dict
     sweeps: list[SweepResult]
     figures: list[Path]
@@ -662,6 +778,7 @@ def run_evaluation(
     with_sweep: bool = True,
     with_figures: bool = True,
     progress: bool = True,
+    exchange_offset: ArrayLike | None = None,
 ) -> Evaluation:
     """``dmp-handover evaluate``: the paper's experiment; writes metrics.json, report.md, PNGs.
 
@@ -681,6 +798,9 @@ def run_evaluation(
         Run the parameter sweeps / draw the figures.
     progress : bool
         Progress bars on stderr.
+    exchange_offset : array_like, shape (3,), optional
+        The goal's offset from the observed hand (m, lwr_base); default the one learned from
+        the demonstration (``[0, 0, 0]`` gives the paper's goal, the hand itself).
 
     Returns
     -------
@@ -697,16 +817,20 @@ def run_evaluation(
     started = time.perf_counter()
     out_dir = Path(out_dir)
     demo_path, bag_paths = resolve_bags(bags, demo)
-    demonstration = extract_demonstration(load_for_experiment(demo_path), "receiver")
-    trials = [load_trial(p) for p in bag_paths]  # fail fast on an unusable bag
+    demonstration = extract_demonstration(load_source(demo_path), "receiver")
+    trials = [trial_of_recording(load_source(p), p) for p in bag_paths]  # fail fast
     base = learn_demonstration(demonstration, settings)
+    offset = exchange_offset_of(base) if exchange_offset is None else np.asarray(
+        exchange_offset, dtype=float)
     rows, paths = evaluate_trials(base, trials, settings, dt=dt, progress=progress,
-                                  keep_paths=True)
-    sweeps = sweep(base, trials, settings, dt, progress) if with_sweep else []
+                                  keep_paths=True, goal_offset=offset,
+                                  extra={"demo": str(demo_path), "design": "demonstration"})
+    sweeps = sweep(base, trials, settings, dt, progress, offset) if with_sweep else []
 
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics_file = out_dir / "metrics.json"
-    metrics_file.write_text(json.dumps({"demo": str(demo_path), "results": rows}, indent=2))
+    metrics_file.write_text(json.dumps(
+        {"demo": str(demo_path), "results": [r.to_json() for r in rows]}, indent=2))
 
     figures: list[tuple[str, Path]] = []
     if with_figures:
@@ -723,6 +847,9 @@ def run_evaluation(
         "tau (demonstration duration)": f"{demonstration.t[-1]:.3f} s",
         "integration step": f"{dt * 1e3:.1f} ms",
         "goal-velocity estimator cut-off": f"{GOAL_VELOCITY_CUTOFF_HZ} Hz",
+        "exchange offset (goal - observed hand, lwr_base)":
+            "(" + ", ".join(f"{v * 1e3:.1f}" for v in offset) + ") mm"
+            + (" (learned from the demonstration)" if exchange_offset is None else " (given)"),
     }
     elapsed = time.perf_counter() - started
     report_file = report.write_report(
@@ -731,161 +858,11 @@ def run_evaluation(
         sequences=[str(t.path) for t in trials],
         parameters=parameters,
         results=rows,
-        sweeps=[_sweep_table(s, settings) for s in sweeps],
+        sweeps=[report.sweep_table(s, settings) for s in sweeps],
         figures=figures,
-        method_notes=method_notes(demonstration, trials),
-        discussion=discussion(rows, sweeps),
+        method_notes=report.method_notes(demonstration, trials, RUN_AFTER_EXCHANGE_S, offset),
+        discussion=report.discussion(rows, sweeps, DEFAULT_SETTINGS.K),
         elapsed_s=elapsed,
     )
     return Evaluation(demonstration, trials, settings, rows, paths, sweeps,
                       [p for _, p in figures], metrics_file, report_file)
-
-
-def method_notes(demo: Demonstration, trials: Sequence[Trial]) -> list[str]:
-    """The bullet points of the report's Method section."""
-    from_meta = sum(t.exchange_from == "exchange_time" for t in trials)
-    return [
-        "The robot takes the receiver's role: the DMP learns the three Cartesian dimensions of "
-        f"the receiver's right hand of `{Path(demo.source).name}` from its detected onset "
-        f"({demo.onset_time:.2f} s) to the exchange ({demo.end_time:.2f} s, from "
-        f"{demo.end_from}), low-passed at 8 Hz (zero phase) before learning; tau = "
-        f"{demo.t[-1]:.3f} s.",
-        "Frame: each recording's `lwr_base` (origin at the receiver's shoulder at the start, "
-        "z up, x horizontal toward the giver's shoulder), the frame of `dmp-handover learn` and "
-        "of the DMP node; metrics in metres in that frame.",
-        "Each other sequence: the DMP starts at the receiver's hand position at the receiver's "
-        "onset, detected from the data (`dmp_handover.perception.detect_onset`: speed >= 0.05 "
-        "m/s for 0.1 s), with the demonstration's tau, and is stepped at a fixed 2 ms until "
-        f"{RUN_AFTER_EXCHANGE_S:g} s after the exchange ({from_meta}/{len(trials)} exchange "
-        "times from `/experiment/info`, the others at the closest approach of the hands).",
-        "The goal at every step is the giver's raw observed hand, the latest sample at or before "
-        "the step (zero-order hold, causal). `decoupled_kv` gets the goal velocity from the "
-        "causal `GoalVelocityEstimator` (5 Hz), the other formulations run with kv = 0.",
-        "RMSE: 3-D distance to the receiver's recorded hand over the approach [onset, "
-        "exchange]. Final error: at the exchange. Reversal, peak speed and time to goal: over "
-        "the whole run (the robot does not stop when the humans' hands meet; the overshoot of "
-        "Fig 6 happens around and after that moment). Final error and time to goal compare "
-        "with the giver's hand de-noised by a centred ±50 ms linear fit (offline), so marker "
-        "noise does not count as error. Reversal: per axis of `lwr_base`, (total variation − "
-        "|net displacement|) / 2, summed.",
-        "The DMP's goal is the giver's hand itself (CONTRACTS §5), while the recorded receiver "
-        "stops a grasp gap short of it (the object is between the hands): the RMSE to the "
-        "partner includes that gap near the end of the approach for every formulation.",
-    ]
-
-
-def discussion(rows: Sequence[dict], sweeps: Sequence[SweepResult]) -> list[str]:
-    """Data-driven remarks for the report: where the claims come from on this data."""
-    notes = []
-    by = {(r["bag"], r["formulation"]): r for r in rows}
-    bags = sorted({r["bag"] for r in rows})
-    if all((b, f) in by and "reversal_per_axis_m" in by[(b, f)] for b in bags
-           for f in ("decoupled", "decoupled_kv")):
-        axes = {f: np.mean([by[(b, f)]["reversal_per_axis_m"] for b in bags], axis=0)
-                for f in ("decoupled", "decoupled_kv")}
-        names = "xyz"
-        cut = int(np.argmax(axes["decoupled"] - axes["decoupled_kv"]))
-        left = int(np.argmax(axes["decoupled_kv"]))
-        worst = max(bags, key=lambda b: by[(b, "decoupled_kv")]["reversal_m"])
-        notes.append(
-            f"Reversal: the velocity term removes most along {names[cut]} "
-            f"({axes['decoupled'][cut] * 1e3:.1f} → {axes['decoupled_kv'][cut] * 1e3:.1f} mm "
-            "mean): without it the goal attractor brings the DMP to the partner's hand while "
-            "that hand still moves, and the DMP overshoots it and comes back (Fig 6). What is "
-            f"left with kv is mostly along {names[left]} "
-            f"({axes['decoupled_kv'][left] * 1e3:.1f} mm mean, worst sequence "
-            f"`{Path(worst).name}` {by[(worst, 'decoupled_kv')]['reversal_m'] * 1e3:.1f} mm): "
-            "the shape attractor replays the demonstration's displacement for the first "
-            "~70 % of tau whatever the goal, so where the exchange site lies on the other side "
-            "of the demonstration's path the DMP goes the demonstrated way first and turns back "
-            "when w_g rises; the goal velocity does not address that."
-        )
-    kv = [by[(b, "decoupled_kv")] for b in bags if (b, "decoupled_kv") in by]
-    if kv and all("partner_time_to_exchange_s" in r for r in kv):
-        finals = np.array([r["final_error_m"] for r in kv])
-        ratio = [r["time_to_goal_s"] / r["partner_time_to_exchange_s"] for r in kv
-                 if r["time_to_goal_s"] is not None]
-        text = (
-            f"Final error: decoupled_kv is within 2 cm of the hand at the exchange on "
-            f"{int(np.sum(finals < 0.02))}/{len(kv)} sequences (worst {finals.max() * 1e3:.1f} "
-            "mm)"
-        )
-        if ratio:
-            text += (f" and settles there at {np.mean(ratio):.2f} x the partner's "
-                     f"onset-to-exchange time on average (latest {np.max(ratio):.2f} x)")
-        text += (
-            ". With mu = 0.7 the goal attractor has only the last ~30 % of tau to close the "
-            "distance to the hand (the paper notes of its Fig 5 that with mu = 0.7 the DMP "
-            "reaches a changed goal only shortly after tau); the goal attractor's stiffness "
-            "decides whether that is enough"
-        )
-        k_sweep = next((r for r in sweeps if r.parameter == "K"), None)
-        if k_sweep is not None:
-            cells = [
-                f"K = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm at "
-                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak speed"
-                for v, a in zip(k_sweep.values, k_sweep.aggregates, strict=True)
-                if v in (150.0, DEFAULT_SETTINGS.K)
-            ]
-            if cells:
-                text += " (" + "; ".join(cells) + "): arriving in time costs speed"
-        notes.append(text + ".")
-    for result in sweeps:
-        if result.parameter == "mu":
-            cells = "; ".join(
-                f"mu = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm, RMSE "
-                f"{a['decoupled_kv']['rmse_mean'] * 1e3:.0f} mm, peak speed "
-                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's"
-                for v, a in zip(result.values, result.aggregates, strict=True)
-            )
-            notes.append(f"Switching time (mu sweep, informational): {cells}.")
-    notes.append(
-        "The defaults were chosen by the sweeps on these same recordings (no held-out set), so "
-        "the results above are in-sample for K and D; mu and sigma are the paper's, kv = D is "
-        "also the value that follows a constant-speed goal without lag (CONTRACTS §1)."
-    )
-    return notes
-
-
-def _sweep_table(result: SweepResult, defaults: DmpSettings):
-    from dmp_handover.experiment.report import SweepTable
-
-    formulations = list(result.aggregates[0])
-    header = [f"swept: {result.parameter}", "K", "D", "kv"]
-    for f in formulations:
-        header += [f"{f} RMSE mean (mm)", f"{f} final worst (mm)", f"{f} reversal mean (mm)",
-                   f"{f} reached", f"{f} peak speed / partner's, worst"]
-    rows = []
-    default_index = None
-    for i, (value, cfg, agg) in enumerate(zip(result.values, result.settings, result.aggregates,
-                                              strict=True)):
-        if cfg == defaults:
-            default_index = i
-        mark = (" (default)" if cfg == defaults else "") + (" ← best" if i == result.best_index
-                                                              else "")
-        row = [f"{value:g}{mark}", f"{cfg.K:g}", f"{cfg.D:.1f}", f"{cfg.kv:.1f}"]
-        for f in formulations:
-            a = agg[f]
-            row += [f"{a['rmse_mean'] * 1e3:.1f}", f"{a['final_worst'] * 1e3:.1f}",
-                    f"{a['reversal_mean'] * 1e3:.1f}", f"{a['reached']}/{a['n']}",
-                    f"{a['speed_ratio_worst']:.2f}"]
-        rows.append(row)
-    if result.best_index is None:
-        conclusion = (f"Informational: the paper's {result.parameter} = {defaults.mu:g} is "
-                      "kept whatever this sweep shows.")
-    elif default_index == result.best_index:
-        conclusion = (f"Rule: {result.rule}. The default {result.parameter} = "
-                      f"{result.values[result.best_index]:g} is the best row of this sweep.")
-    else:
-        conclusion = (f"Rule: {result.rule}. Best row: {result.parameter} = "
-                      f"{result.values[result.best_index]:g}; the default differs.")
-    meeting = [f"{v:g} ({a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak "
-               "speed)" for v, a in zip(result.values, result.aggregates, strict=True)
-               if a["decoupled_kv"]["final_worst"] < 0.02]
-    conclusion += (
-        f" Rows where decoupled_kv ends within 2 cm of the observed hand on every sequence "
-        f"(claim b): {', '.join(meeting)}." if meeting else
-        " No row of this sweep has decoupled_kv within 2 cm of the observed hand at the "
-        "exchange on every sequence (claim b)."
-    )
-    return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)

@@ -12,7 +12,7 @@ file it loads must hold the shape with the robot's axes; the frame name is store
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from dmp_handover.errors import InputError, RecordingError
 from dmp_handover.experiment.metrics import closest_approach_time, smooth_track
-from dmp_handover.perception import detect_onset
+from dmp_handover.perception.segmentation import EXCHANGE_TOLERANCE_M, detect_reach_onset
 from dmp_handover.transforms import Transform, lwr_base_in_mocap
 
 SUBJECTS = ("receiver", "giver")
@@ -154,20 +154,38 @@ class Demonstration:
     end_time: float  # on the recording's clock
     end_from: str  # "exchange_time" or "closest approach"
     frame_in_mocap: Transform
+    #: The subject's hand minus the partner's at the exchange (m, lwr_base; both de-noised):
+    #: where the robot's hand must be relative to the observed hand (the object between them).
+    exchange_offset: NDArray = field(default_factory=lambda: np.zeros(3))
+    already_moving: bool = False  # the hand moved from the recording's first sample on
 
 
 def exchange_time_of(rec) -> tuple[float, str]:
     """The recording's exchange time and where it came from.
 
-    The ``/experiment/info`` exchange time if present; otherwise the time of closest approach
-    of the two right hands (:func:`dmp_handover.experiment.metrics.closest_approach_time`): the
-    object changes hands where the hands meet.
+    The ``/experiment/info`` exchange time if present (the synthetic model's meeting time, the
+    KTH raw files' grip forces); otherwise the first time the two right hands come within
+    :data:`~dmp_handover.perception.segmentation.EXCHANGE_TOLERANCE_M` of their closest
+    approach (:func:`dmp_handover.experiment.metrics.closest_approach_time`): the object
+    changes hands where the hands meet, and real hands stay about that close while both hold
+    it.
     """
     if rec.exchange_time is not None:
         return float(rec.exchange_time), "exchange_time"
     a = rec.marker("receiver", "hand")
     b = rec.marker("giver", "hand")
-    return closest_approach_time(a.t, a.position, b.t, b.position), "closest approach"
+    time = closest_approach_time(a.t, a.position, b.t, b.position,
+                                 tolerance_m=EXCHANGE_TOLERANCE_M)
+    return time, "closest approach"
+
+
+def reach_onset(track, before: float):
+    """The reach onset of a hand track before ``before`` (s), robust to real recordings.
+
+    :func:`dmp_handover.perception.segmentation.detect_reach_onset` (held frames dropped,
+    fidgeting skipped, a hand already moving starts at the first sample).
+    """
+    return detect_reach_onset(track.t, track.position, before=before)
 
 
 def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
@@ -192,10 +210,11 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
     frame = robot_frame_in_mocap(rec, subject)
     to_robot = frame.inverse()
     track = rec.marker(subject, "hand")
-    onset = detect_onset(track.t, track.position)
-    if onset is None:
-        raise RecordingError(f"{rec.path}: no motion of the {subject}'s hand found")
     end, end_from = exchange_time_of(rec)
+    reach = reach_onset(track, end)
+    if reach is None:
+        raise RecordingError(f"{rec.path}: no motion of the {subject}'s hand found")
+    onset = reach.time
     if end <= onset + 0.1:
         raise RecordingError(
             f"{rec.path}: the {subject}'s hand starts moving at {onset:.2f} s, not before the "
@@ -215,6 +234,9 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
             smooth_track(track.t, smooth, [end]),
         ]
     )
+    partner = rec.marker(partner_of(subject), "hand")
+    partner_xyz = to_robot.apply(partner.position)
+    offset = y[-1] - smooth_track(partner.t, partner_xyz, [end])[0]
     return Demonstration(
         source=str(rec.path),
         subject=subject,
@@ -224,6 +246,8 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
         end_time=float(end),
         end_from=end_from,
         frame_in_mocap=frame,
+        exchange_offset=offset,
+        already_moving=reach.already_moving,
     )
 
 
@@ -237,7 +261,8 @@ def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | Non
     settings : DmpSettings, optional
         ``dmp_handover.experiment.evaluate.DmpSettings``; the formulation is ``decoupled``.
     metadata : dict, optional
-        Stored with the DMP (its YAML ``metadata`` section).
+        Stored with the DMP (its YAML ``metadata`` section); ``exchange_offset`` (the
+        demonstration's, m in lwr_base, see :class:`Demonstration`) is added unless given.
 
     Returns
     -------
@@ -247,6 +272,8 @@ def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | Non
     from dmp_handover.experiment.evaluate import DEFAULT_SETTINGS
 
     s = DEFAULT_SETTINGS if settings is None else settings
+    metadata = dict(metadata or {})
+    metadata.setdefault("exchange_offset", [round(float(v), 6) for v in demo.exchange_offset])
     return DMP.learn(
         demo.t,
         demo.positions,
@@ -307,6 +334,9 @@ def learn_from_bag(
             "position": [round(float(v), 6) for v in demo.frame_in_mocap.translation],
             "orientation_xyzw": [round(float(v), 9) for v in demo.frame_in_mocap.quaternion],
         },
+        "exchange_offset": [round(float(v), 6) for v in demo.exchange_offset],
+        "exchange_offset_note": "the subject's hand minus the partner's at the exchange, m in "
+        "lwr_base: the goal is the observed hand plus this",
         "generated_by": "dmp-handover learn",
     }
     dmp = learn_demonstration(demo, metadata=metadata)

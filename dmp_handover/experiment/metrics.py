@@ -284,12 +284,20 @@ def closest_approach_time(
     t_b: ArrayLike,
     positions_b: ArrayLike,
     half_window_s: float = SMOOTHING_HALF_WINDOW_S,
+    tolerance_m: float = 0.0,
 ) -> float:
     """Time at which two measured hands are closest: the exchange-time fallback.
 
     .. math::
 
-        t_x = \\arg\\min_{t_k} \\lVert \\hat a(t_k) - \\hat b(t_k) \\rVert
+        t_x = \\min \\{t_k : \\lVert \\hat a(t_k) - \\hat b(t_k) \\rVert \\le
+              \\min_j \\lVert \\hat a(t_j) - \\hat b(t_j) \\rVert + \\epsilon\\}
+
+    (:math:`\\epsilon` = ``tolerance_m``; 0: the time of the minimum itself). Real hands hold
+    the two ends of the object and stay about as close during the whole transfer, so the
+    minimum may fall anywhere in that plateau; with a tolerance of a few millimetres the result is
+    when the hands entered it, when they met
+    (:data:`dmp_handover.perception.segmentation.EXCHANGE_TOLERANCE_M`).
 
     over the samples :math:`t_k` of ``t_a`` inside the time range of ``t_b``, both tracks
     de-noised by :func:`smooth_track` so that marker noise does not pick the minimum.
@@ -302,6 +310,8 @@ def closest_approach_time(
         Second hand, (R,) s and (R, d) m, same clock.
     half_window_s : float
         Half window of :func:`smooth_track` (s).
+    tolerance_m : float
+        :math:`\\epsilon` (m), >= 0.
 
     Returns
     -------
@@ -321,7 +331,8 @@ def closest_approach_time(
     tq = t_a[inside]
     a = smooth_track(t_a, positions_a, tq, half_window_s)
     b = smooth_track(t_b, positions_b, tq, half_window_s)
-    return float(tq[np.argmin(np.linalg.norm(a - b, axis=1))])
+    gap = np.linalg.norm(a - b, axis=1)
+    return float(tq[np.argmax(gap <= gap.min() + max(0.0, float(tolerance_m)))])
 
 
 def reversal(positions: ArrayLike) -> float:

@@ -14,7 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-FORMULATIONS = ("original", "bio", "decoupled", "decoupled_kv")
+from dmp_handover.experiment.variants import VARIANTS
+
+#: The variants of the tables (:data:`~dmp_handover.experiment.variants.VARIANTS`).
+FORMULATIONS = VARIANTS
 
 #: Final-error bound of claim (b) (m).
 FINAL_ERROR_BOUND_M = 0.02
@@ -375,3 +378,157 @@ def write_report(
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(parts))
     return path
+
+
+def method_notes(demo, trials: Sequence, run_after_exchange_s: float,
+                 exchange_offset: Sequence[float]) -> list[str]:  # fmt: skip
+    """The bullet points of the report's Method section."""
+    from_meta = sum(t.exchange_from == "exchange_time" for t in trials)
+    return [
+        "The robot takes the receiver's role: the DMP learns the three Cartesian dimensions of "
+        f"the receiver's right hand of `{Path(demo.source).name}` from its detected onset "
+        f"({demo.onset_time:.2f} s) to the exchange ({demo.end_time:.2f} s, from "
+        f"{demo.end_from}), low-passed at 8 Hz (zero phase) before learning; tau = "
+        f"{demo.t[-1]:.3f} s.",
+        "Frame: each recording's `lwr_base` (origin at the receiver's shoulder at the start, "
+        "z up, x horizontal toward the giver's shoulder), the frame of `dmp-handover learn` and "
+        "of the DMP node; metrics in metres in that frame.",
+        "Each other sequence: the DMP starts at the receiver's hand position at the receiver's "
+        "onset, detected from the data (`dmp_handover.perception.detect_onset`: speed >= 0.05 "
+        "m/s for 0.1 s), with the demonstration's tau, and is stepped at a fixed 2 ms until "
+        f"{run_after_exchange_s:g} s after the exchange ({from_meta}/{len(trials)} exchange "
+        "times from `/experiment/info`, the others at the closest approach of the hands).",
+        "The goal at every step is the giver's raw observed hand, the latest sample at or before "
+        "the step (zero-order hold, causal). `decoupled_kv` gets the goal velocity from the "
+        "causal `GoalVelocityEstimator` (5 Hz), the other formulations run with kv = 0.",
+        "RMSE: 3-D distance to the receiver's recorded hand over the approach [onset, "
+        "exchange]. Final error: at the exchange. Reversal, peak speed and time to goal: over "
+        "the whole run (the robot does not stop when the humans' hands meet; the overshoot of "
+        "Fig 6 happens around and after that moment). Final error and time to goal compare "
+        "with the giver's hand de-noised by a centred ±50 ms linear fit (offline), so marker "
+        "noise does not count as error. Reversal: per axis of `lwr_base`, (total variation − "
+        "|net displacement|) / 2, summed.",
+        "The DMP's goal is the giver's observed hand plus the exchange offset learned from the "
+        "demonstration (the receiver's hand minus the giver's at the exchange, in lwr_base: "
+        f"({', '.join(f'{v * 1e3:.0f}' for v in exchange_offset)}) mm here; zero gives the "
+        "paper's goal, the giver's hand itself). Final error and time to goal are to that goal; "
+        "`final_error_to_partner_m` is to the recorded receiver's hand at the exchange. "
+        "`replay` is the demonstration's path shifted to the start, no DMP (the baseline).",
+    ]
+
+
+def discussion(rows: Sequence[Mapping], sweeps: Sequence, default_k: float) -> list[str]:
+    """Data-driven remarks for the report: where the claims come from on this data."""
+    notes = []
+    by = {(r["bag"], r["formulation"]): r for r in rows}
+    bags = sorted({r["bag"] for r in rows})
+    if all((b, f) in by and "reversal_per_axis_m" in by[(b, f)] for b in bags
+           for f in ("decoupled", "decoupled_kv")):
+        axes = {f: np.mean([by[(b, f)]["reversal_per_axis_m"] for b in bags], axis=0)
+                for f in ("decoupled", "decoupled_kv")}
+        names = "xyz"
+        cut = int(np.argmax(axes["decoupled"] - axes["decoupled_kv"]))
+        left = int(np.argmax(axes["decoupled_kv"]))
+        worst = max(bags, key=lambda b: by[(b, "decoupled_kv")]["reversal_m"])
+        notes.append(
+            f"Reversal: the velocity term removes most along {names[cut]} "
+            f"({axes['decoupled'][cut] * 1e3:.1f} → {axes['decoupled_kv'][cut] * 1e3:.1f} mm "
+            "mean): without it the goal attractor brings the DMP to the partner's hand while "
+            "that hand still moves, and the DMP overshoots it and comes back (Fig 6). What is "
+            f"left with kv is mostly along {names[left]} "
+            f"({axes['decoupled_kv'][left] * 1e3:.1f} mm mean, worst sequence "
+            f"`{Path(worst).name}` {by[(worst, 'decoupled_kv')]['reversal_m'] * 1e3:.1f} mm): "
+            "the shape attractor replays the demonstration's displacement for the first "
+            "~70 % of tau whatever the goal, so where the exchange site lies on the other side "
+            "of the demonstration's path the DMP goes the demonstrated way first and turns back "
+            "when w_g rises; the goal velocity does not address that."
+        )
+    kv = [by[(b, "decoupled_kv")] for b in bags if (b, "decoupled_kv") in by]
+    if kv and all("partner_time_to_exchange_s" in r for r in kv):
+        finals = np.array([r["final_error_m"] for r in kv])
+        ratio = [r["time_to_goal_s"] / r["partner_time_to_exchange_s"] for r in kv
+                 if r["time_to_goal_s"] is not None]
+        text = (
+            f"Final error: decoupled_kv is within 2 cm of the hand at the exchange on "
+            f"{int(np.sum(finals < 0.02))}/{len(kv)} sequences (worst {finals.max() * 1e3:.1f} "
+            "mm)"
+        )
+        if ratio:
+            text += (f" and settles there at {np.mean(ratio):.2f} x the partner's "
+                     f"onset-to-exchange time on average (latest {np.max(ratio):.2f} x)")
+        text += (
+            ". With mu = 0.7 the goal attractor has only the last ~30 % of tau to close the "
+            "distance to the hand (the paper notes of its Fig 5 that with mu = 0.7 the DMP "
+            "reaches a changed goal only shortly after tau); the goal attractor's stiffness "
+            "decides whether that is enough"
+        )
+        k_sweep = next((r for r in sweeps if r.parameter == "K"), None)
+        if k_sweep is not None:
+            cells = [
+                f"K = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm at "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak speed"
+                for v, a in zip(k_sweep.values, k_sweep.aggregates, strict=True)
+                if v in (150.0, default_k)
+            ]
+            if cells:
+                text += " (" + "; ".join(cells) + "): arriving in time costs speed"
+        notes.append(text + ".")
+    for result in sweeps:
+        if result.parameter == "mu":
+            cells = "; ".join(
+                f"mu = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm, RMSE "
+                f"{a['decoupled_kv']['rmse_mean'] * 1e3:.0f} mm, peak speed "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's"
+                for v, a in zip(result.values, result.aggregates, strict=True)
+            )
+            notes.append(f"Switching time (mu sweep, informational): {cells}.")
+    notes.append(
+        "The defaults were chosen by the sweeps on these same recordings (no held-out set), so "
+        "the results above are in-sample for K and D; mu and sigma are the paper's, kv = D is "
+        "also the value that follows a constant-speed goal without lag (CONTRACTS §1)."
+    )
+    return notes
+
+
+def sweep_table(result, defaults) -> SweepTable:
+    """A sweep (``evaluate.SweepResult``) as a report table, with its conclusion."""
+
+    formulations = list(result.aggregates[0])
+    header = [f"swept: {result.parameter}", "K", "D", "kv"]
+    for f in formulations:
+        header += [f"{f} RMSE mean (mm)", f"{f} final worst (mm)", f"{f} reversal mean (mm)",
+                   f"{f} reached", f"{f} peak speed / partner's, worst"]
+    rows = []
+    default_index = None
+    for i, (value, cfg, agg) in enumerate(zip(result.values, result.settings, result.aggregates,
+                                              strict=True)):
+        if cfg == defaults:
+            default_index = i
+        mark = (" (default)" if cfg == defaults else "") + (" ← best" if i == result.best_index
+                                                              else "")
+        row = [f"{value:g}{mark}", f"{cfg.K:g}", f"{cfg.D:.1f}", f"{cfg.kv:.1f}"]
+        for f in formulations:
+            a = agg[f]
+            row += [f"{a['rmse_mean'] * 1e3:.1f}", f"{a['final_worst'] * 1e3:.1f}",
+                    f"{a['reversal_mean'] * 1e3:.1f}", f"{a['reached']}/{a['n']}",
+                    f"{a['speed_ratio_worst']:.2f}"]
+        rows.append(row)
+    if result.best_index is None:
+        conclusion = (f"Informational: the paper's {result.parameter} = {defaults.mu:g} is "
+                      "kept whatever this sweep shows.")
+    elif default_index == result.best_index:
+        conclusion = (f"Rule: {result.rule}. The default {result.parameter} = "
+                      f"{result.values[result.best_index]:g} is the best row of this sweep.")
+    else:
+        conclusion = (f"Rule: {result.rule}. Best row: {result.parameter} = "
+                      f"{result.values[result.best_index]:g}; the default differs.")
+    meeting = [f"{v:g} ({a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak "
+               "speed)" for v, a in zip(result.values, result.aggregates, strict=True)
+               if a["decoupled_kv"]["final_worst"] < 0.02]
+    conclusion += (
+        f" Rows where decoupled_kv ends within 2 cm of the observed hand on every sequence "
+        f"(claim b): {', '.join(meeting)}." if meeting else
+        " No row of this sweep has decoupled_kv within 2 cm of the observed hand at the "
+        "exchange on every sequence (claim b)."
+    )
+    return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)

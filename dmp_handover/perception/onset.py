@@ -253,15 +253,17 @@ def detect_onset(
     return _onset_vectorised(times, points, detector)
 
 
-def _onset_vectorised(times: NDArray[np.float64], points: NDArray[np.float64],
-                      detector: OnsetDetector) -> float | None:  # fmt: skip
-    """:meth:`OnsetDetector.update` over a whole recording, as arrays (same rule, same
-    windows; sums in another order, so speeds equal to round-off).
+def _speed_estimates(
+    times: NDArray[np.float64], points: NDArray[np.float64], detector: OnsetDetector
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]] | None:
+    """The speed estimates of :meth:`OnsetDetector.update` over a whole recording, as arrays:
+    ``(t_mean, speed, segment)`` of every sample that gives one (same rule, same windows; sums
+    in another order, so speeds equal to round-off), or None if none does.
 
     Sample k's window is the samples from ``j_k = min(k - 1, max(s_k, i_k))`` to k, with
     ``s_k`` the first sample after the last gap longer than ``max_gap_s`` and ``i_k`` the
     first sample at or after ``t_k - window_s`` (the online deque keeps at least two); it
-    gives an estimate when it spans at least half a window.
+    gives an estimate when it spans at least half a window. ``segment`` is ``s_k``.
     """
     n = len(times)
     if n < 2:
@@ -294,12 +296,28 @@ def _onset_vectorised(times: NDArray[np.float64], points: NDArray[np.float64],
         speed = np.linalg.norm(velocity, axis=1)
     else:
         speed = velocity @ detector.direction
-    # runs of estimates at or above the threshold within a segment (samples without an
-    # estimate neither break nor extend a run, as online)
-    fast = speed >= detector.speed_threshold_mps
-    segment = segment_start[k]
+    return t_mean, speed, segment_start[k]
+
+
+def _runs(speed: NDArray, segment: NDArray, threshold: float) -> tuple[NDArray, NDArray]:
+    """``(fast, run_first)``: estimates at or above the threshold, and the index of the first
+    estimate of the run each belongs to (runs within a segment; samples without an estimate
+    neither break nor extend a run, as online)."""
+    fast = speed >= threshold
     starts = fast & np.r_[True, ~fast[:-1] | (segment[1:] != segment[:-1])]
-    run_first = np.maximum.accumulate(np.where(starts, np.arange(len(k)), -1))
+    run_first = np.maximum.accumulate(np.where(starts, np.arange(len(speed)), -1))
+    return fast, run_first
+
+
+def _onset_vectorised(times: NDArray[np.float64], points: NDArray[np.float64],
+                      detector: OnsetDetector) -> float | None:  # fmt: skip
+    """:meth:`OnsetDetector.update` over a whole recording, as arrays (see
+    :func:`_speed_estimates`)."""
+    estimates = _speed_estimates(times, points, detector)
+    if estimates is None:
+        return None
+    t_mean, speed, segment = estimates
+    fast, run_first = _runs(speed, segment, detector.speed_threshold_mps)
     held = fast & (t_mean - t_mean[np.maximum(run_first, 0)] >= detector.duration_s)
     if not held.any():
         return None

@@ -545,29 +545,39 @@ def sequence_messages(sequence: Sequence) -> list[tuple[int, str, Any]]:
     The first message is ``/experiment/info`` at the sequence's epoch (time 0); capture stamps
     are ``epoch + t``, log times add each sensor's latency.
     """
+    info = json.dumps(sequence.info, sort_keys=True)
+    return recording_messages(info, sequence.markers, sequence.skeleton, sequence.epoch_ns)
+
+
+def recording_messages(
+    info: str, markers: list[MarkerSamples], skeleton: SkeletonSamples, epoch: int
+) -> list[tuple[int, str, Any]]:
+    """The messages of recorded samples as ``(log_time_ns, topic, message)``, in log order.
+
+    ``info`` (JSON) is ``/experiment/info`` at ``epoch``; each marker sample and skeleton frame
+    is stamped ``epoch + t`` and logged after its delay. Shared by the synthesis and the
+    importers of real recordings (:mod:`dmp_handover.recordings.kth`).
+    """
     build = _Messages()
-    epoch = sequence.epoch_ns
     ns = 1e9
     messages: list[tuple[int, int, str, Any]] = []  # (log time, tie-break, topic, message)
-    info = json.dumps(sequence.info, sort_keys=True)
     messages.append((epoch, 0, contract.INFO_TOPIC, build.string(info)))
-    for order, track in enumerate(sequence.markers, start=1):
+    for order, track in enumerate(markers, start=1):
         for k in range(track.t.shape[0]):
             stamp = epoch + round(track.t[k] * ns)
             log = stamp + round(track.log_delay[k] * ns)
             msg = build.pose_stamped(stamp, track.position[k], track.orientation[k])
             messages.append((log, order, track.topic, msg))
-    skeleton = sequence.skeleton
-    order = len(sequence.markers) + 1
+    order = len(markers) + 1
     for f in range(skeleton.t.shape[0]):
         stamp = epoch + round(skeleton.t[f] * ns)
         log = stamp + round(skeleton.log_delay[f] * ns)
-        markers = []
+        joints = []
         if skeleton.body_id[f] >= 0:
             header = build.header(stamp, contract.CAMERA_FRAME)
             for joint in range(JOINT_COUNT):
                 if skeleton.tracked[f, joint]:
-                    markers.append(
+                    joints.append(
                         build.joint_marker(
                             header,
                             int(skeleton.body_id[f]),
@@ -576,7 +586,7 @@ def sequence_messages(sequence: Sequence) -> list[tuple[int, str, Any]]:
                             skeleton.orientation[f],
                         )
                     )
-        messages.append((log, order, contract.SKELETON_TOPIC, build.marker_array(markers)))
+        messages.append((log, order, contract.SKELETON_TOPIC, build.marker_array(joints)))
     messages.sort(key=lambda m: (m[0], m[1]))
     return [(log, topic, msg) for log, _, topic, msg in messages]
 
@@ -605,15 +615,37 @@ def write_sequence(sequence: Sequence, path: str | Path, *, storage: str = "mcap
     RecordingError
         ``path`` exists.
     """
-    path = Path(path)
-    compression = "zstd" if storage == "mcap" else None
     custom = {"generator": GENERATOR, "seed": str(sequence.seed), "sequence": sequence.name}
+    return write_messages(
+        Path(path), json.dumps(sequence.info, sort_keys=True), sequence.markers,
+        sequence.skeleton, sequence.epoch_ns, custom, storage=storage,
+    )
+
+
+def write_messages(
+    path: Path,
+    info: str,
+    markers: list[MarkerSamples],
+    skeleton: SkeletonSamples,
+    epoch: int,
+    custom: dict[str, str],
+    *,
+    storage: str = "mcap",
+) -> Path:
+    """Write recorded samples (:func:`recording_messages`) as a rosbag2 bag of the contract.
+
+    Raises
+    ------
+    RecordingError
+        ``path`` exists.
+    """
+    compression = "zstd" if storage == "mcap" else None
     with RecordingWriter(
         path, storage=storage, compression=compression, custom_data=custom
     ) as writer:
         for topic, msgtype in _TOPIC_TYPES:
             writer.add_connection(topic, msgtype)
-        for log, topic, message in sequence_messages(sequence):
+        for log, topic, message in recording_messages(info, markers, skeleton, epoch):
             writer.write(topic, log, message)
     return path
 
