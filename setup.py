@@ -5,6 +5,7 @@ Works with ``colcon build`` (executables in ``lib/dmp_handover`` for ``ros2 run`
 """
 
 from glob import glob
+from os.path import isfile
 
 from setuptools import find_packages, setup
 
@@ -21,11 +22,12 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        # every file under bags/, in its folder (the bags, bags/kth/ and its bags, licences)
         *[
-            (f"share/{PACKAGE}/{d}", glob(f"{d}/*"))
-            for d in sorted({p.rsplit("/", 1)[0] for p in glob("bags/*/*")})
+            (f"share/{PACKAGE}/{d}", [f for f in glob(f"{d}/*") if isfile(f)])
+            for d in sorted({p.rsplit("/", 1)[0] for p in glob("bags/**/*", recursive=True)
+                             if isfile(p)})
         ],
-        (f"share/{PACKAGE}/bags", glob("bags/*.md") + glob("bags/*.json")),
     ],
     install_requires=["setuptools"],
     extras_require={

@@ -42,20 +42,53 @@ def _cmd_make_bags(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    sources = [Path(b) for b in args.bags]
+    if args.limit is not None:
+        if args.limit < 1:
+            raise ValueError(f"--limit: expected a positive number, got {args.limit}")
+        sources = sources[: args.limit]
+    if args.design != "demonstration":
+        from dmp_handover.experiment.pairs import DESIGNS, run_pair_evaluation
+
+        if not sources:
+            raise ValueError("bags: --design needs recordings of people (KTH files or bags)")
+        designs = DESIGNS if args.design == "both" else (args.design.replace("-", " "),)
+        evaluation = run_pair_evaluation(
+            sources, Path(args.out), designs=designs, exchange_offset=args.exchange_offset,
+            processed_scale=args.processed_scale,
+        )
+        print(evaluation.report_file)
+        return 0
     from dmp_handover.experiment.evaluate import run_evaluation
 
     run_evaluation(
-        bags=[Path(b) for b in args.bags] or None,
+        bags=sources or None,
         demo=Path(args.demo) if args.demo else None,
         out_dir=Path(args.out),
+        exchange_offset=args.exchange_offset,
+        with_sweep=not args.no_sweep,
+        with_figures=not args.no_figures,
     )
+    return 0
+
+
+def _cmd_import_kth(args: argparse.Namespace) -> int:
+    from dmp_handover.recordings.kth import import_kth
+
+    paths = import_kth(
+        [Path(s) for s in args.sources], Path(args.out), processed_scale=args.processed_scale,
+        pairs_dir=Path(args.pairs) if args.pairs else None, seed=args.seed,
+    )
+    for path in paths:
+        print(path)
     return 0
 
 
 def _cmd_learn(args: argparse.Namespace) -> int:
     from dmp_handover.experiment.learn import learn_from_bag
 
-    path = learn_from_bag(Path(args.bag), subject=args.subject, out_file=Path(args.out))
+    path = learn_from_bag(Path(args.bag), subject=args.subject, out_file=Path(args.out),
+                          exchange_offset=args.exchange_offset)
     print(path)
     return 0
 
@@ -110,7 +143,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bags", nargs="*", help="recordings to drive the DMP with (default: bundled)")
     p.add_argument("--demo", help="recording to learn from (default: the bundled demonstration)")
     p.add_argument("--out", default=str(DEFAULT_OUT / "evaluate"), help="output directory")
+    p.add_argument(
+        "--design", choices=["demonstration", "within-pair", "across-pairs", "both"],
+        default="demonstration",
+        help="demonstration: learn from --demo, drive the others (the paper's experiment); "
+        "within-pair / across-pairs / both: recordings of several pairs of people (KTH CSV "
+        "files, raw folders or bags), learn from one handover of each pair, drive the pair's "
+        "others / the next pair's",
+    )
+    p.add_argument(
+        "--exchange-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), default=None,
+        help="goal minus the observed hand, m in lwr_base (default: learned from the "
+        "demonstration; 0 0 0: the paper's goal, the hand itself)",
+    )
+    p.add_argument("--processed-scale", type=float, default=None,
+                   help="x, y scale of processed KTH files, m (default 1.25, see import-kth)")
+    p.add_argument("--limit", type=int, default=None, help="only the first N recordings")
+    p.add_argument("--no-sweep", action="store_true", help="skip the parameter sweeps")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "import-kth", help="KTH human-human handovers (raw folders, processed CSVs) as bags",
+    )
+    p.add_argument("sources", nargs="+",
+                   help="raw handover folders (the data set's 30 CSV files) or processed CSV "
+                   "files (P<pair>_S<set>_handover_<n>.csv)")
+    p.add_argument("--out", required=True, help="output directory (one bag per source)")
+    p.add_argument(
+        "--processed-scale", type=float, default=1.25,
+        help="the chest-to-chest distance d (m) the processed files' x and y are divided by "
+        "(default 1.25: the raw recordings' chest distances 1.27-1.37 m and final hand gaps "
+        "0.41-0.45 m against 0.35 d in the processed files)",
+    )
+    p.add_argument("--pairs", default=None,
+                   help="the data set's pairs/ folder (statures; default: found next to the "
+                   "sources)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the Kinect model's noise")
+    p.add_argument("--index", metavar="DEMO", default=None,
+                   help="also write OUT/index.json of these bags (marked real), DEMO the "
+                   "demonstration")
+    p.set_defaults(func=_cmd_import_kth)
 
     p = sub.add_parser("figures", help="regenerate the paper's Figs 1-6 from the library")
     p.add_argument("--out", default=str(DEFAULT_OUT / "figures"), help="output directory")
@@ -126,6 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("bag", help="recording to learn from")
     p.add_argument("--subject", default="receiver", choices=["receiver", "giver"])
     p.add_argument("--out", default=str(DEFAULT_OUT / "dmp.yaml"), help="DMP YAML file")
+    p.add_argument(
+        "--exchange-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), default=None,
+        help="store this exchange offset (m, lwr_base) instead of the demonstration's",
+    )
     p.set_defaults(func=_cmd_learn)
 
     p = sub.add_parser("bench", help="benchmarks against peers and the real-time budget")

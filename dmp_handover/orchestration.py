@@ -1283,7 +1283,7 @@ def run_demo(
     InputError, RecordingError
         An unusable recording or configuration (names it).
     """
-    from dmp_handover.recordings import bundled_recordings
+    from dmp_handover.recordings import default_demo_bag
 
     started_wall = time.perf_counter()
     cfg = load_graph_config(config)
@@ -1296,7 +1296,7 @@ def run_demo(
         raise InputError(f"dispatch: expected direct or executor, got {dispatch!r}")
     if demo_cfg.get("start", "receiver_onset") not in ("receiver_onset", "auto"):
         raise InputError(f"demo.start: expected receiver_onset or auto, got {demo_cfg['start']!r}")
-    bag = Path(bag) if bag is not None else Path(bundled_recordings()[0])
+    bag = Path(bag) if bag is not None else Path(default_demo_bag())
     if not bag.exists():
         raise InputError(f"--bag {bag}: no such recording")
     out_dir = Path(out_dir)

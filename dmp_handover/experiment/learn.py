@@ -188,6 +188,23 @@ def reach_onset(track, before: float):
     return detect_reach_onset(track.t, track.position, before=before)
 
 
+#: A demonstration sampled more coarsely than this is resampled to it before learning (Hz):
+#: the processed KTH files are at 24 Hz, about 25 samples a reach, fewer than the basis
+#: functions; a cubic spline through the (low-passed) samples adds none of its own shape.
+MIN_DEMO_RATE_HZ = 100.0
+
+
+def _resampled(t: NDArray, y: NDArray) -> tuple[NDArray, NDArray]:
+    """``(t, y)`` on a uniform grid of at least :data:`MIN_DEMO_RATE_HZ` (cubic spline)."""
+    if t.size < 2 or float(np.median(np.diff(t))) <= 1.0 / MIN_DEMO_RATE_HZ + 1e-9:
+        return t, y
+    from scipy.interpolate import CubicSpline
+
+    n = int(np.ceil((t[-1] - t[0]) * MIN_DEMO_RATE_HZ)) + 1
+    grid = np.linspace(t[0], t[-1], n)
+    return grid, CubicSpline(t, y, axis=0)(grid)
+
+
 def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
     """The right-hand motion of ``subject`` from its detected onset to the exchange.
 
@@ -234,6 +251,7 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
             smooth_track(track.t, smooth, [end]),
         ]
     )
+    t, y = _resampled(t, y)
     partner = rec.marker(partner_of(subject), "hand")
     partner_xyz = to_robot.apply(partner.position)
     offset = y[-1] - smooth_track(partner.t, partner_xyz, [end])[0]
@@ -289,8 +307,16 @@ def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | Non
     )
 
 
+def _offset3(value) -> NDArray:
+    offset = np.asarray(value, dtype=float).reshape(-1)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise InputError(f"exchange_offset: expected 3 finite values (m), got {value!r}")
+    return offset
+
+
 def learn_from_bag(
-    bag: Path, subject: str = "receiver", out_file: Path = Path("out/dmp.yaml")
+    bag: Path, subject: str = "receiver", out_file: Path = Path("out/dmp.yaml"),
+    exchange_offset=None,
 ) -> Path:
     """Learn a DMP from a recording and write its YAML (``dmp-handover learn``).
 
@@ -306,6 +332,9 @@ def learn_from_bag(
         Whose right hand to learn ("receiver" default, or "giver").
     out_file : Path
         The YAML file to write (parents created).
+    exchange_offset : array_like, shape (3,), optional
+        Stored as ``metadata["exchange_offset"]`` instead of the demonstration's (an object
+        of known size); m in lwr_base.
 
     Returns
     -------
@@ -334,7 +363,8 @@ def learn_from_bag(
             "position": [round(float(v), 6) for v in demo.frame_in_mocap.translation],
             "orientation_xyzw": [round(float(v), 9) for v in demo.frame_in_mocap.quaternion],
         },
-        "exchange_offset": [round(float(v), 6) for v in demo.exchange_offset],
+        "exchange_offset": [round(float(v), 6) for v in (
+            demo.exchange_offset if exchange_offset is None else _offset3(exchange_offset))],
         "exchange_offset_note": "the subject's hand minus the partner's at the exchange, m in "
         "lwr_base: the goal is the observed hand plus this",
         "generated_by": "dmp-handover learn",

@@ -532,3 +532,160 @@ def sweep_table(result, defaults) -> SweepTable:
         "exchange on every sequence (claim b)."
     )
     return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)
+
+
+#: The issue's targets on real people for ``decoupled_kv`` with the exchange offset.
+TARGET_FINAL_TO_PARTNER_M = 0.030
+TARGET_PEAK_SPEED_RATIO = 1.5
+
+
+def real_summary_table(results: Sequence[Mapping]) -> str:
+    """Per variant on real recordings: RMSE to the taker, final error to the taker's hand,
+    peak speed ratio, arrival time error (mm, s)."""
+    header = ["variant", "n", "RMSE to the taker mean (mm)", "RMSE worst (mm)",
+              "final error to the taker's hand mean (mm)", "worst (mm)",
+              "final error to the goal mean (mm)", "peak speed / taker's mean", "worst",
+              "arrival − exchange mean (s)", "settled"]
+    rows = []
+    for name in FORMULATIONS:
+        sel = _rows(results, name)
+        if not sel:
+            continue
+        rmse = np.array([r["rmse_m"] for r in sel])
+        partner = np.array([r["final_error_to_partner_m"] for r in sel])
+        ratio = np.array([r["peak_speed_ratio"] for r in sel])
+        arrival = [r["arrival_time_error_s"] for r in sel if r["arrival_time_error_s"] is not None]
+        rows.append([name, len(sel), _mm(rmse.mean()), _mm(rmse.max()), _mm(partner.mean()),
+                     _mm(partner.max()), _mm(float(np.mean([r["final_error_m"] for r in sel]))),
+                     f"{ratio.mean():.2f}", f"{ratio.max():.2f}",
+                     f"{np.mean(arrival):+.2f}" if arrival else "—", f"{len(arrival)}/{len(sel)}"])
+    return markdown_table(header, rows)
+
+
+def target_lines(results: Sequence[Mapping]) -> list[str]:
+    """The issue's three targets for ``decoupled_kv`` on these rows, each with its verdict."""
+    kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
+    if not kv or not replay:
+        return []
+    rmse_kv = float(np.mean([r["rmse_m"] for r in kv]))
+    rmse_replay = float(np.mean([r["rmse_m"] for r in replay]))
+    final = float(np.mean([r["final_error_to_partner_m"] for r in kv]))
+    ratio = float(np.max([r["peak_speed_ratio"] for r in kv]))
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    return [
+        f"decoupled_kv mean RMSE to the taker {rmse_kv * 1e3:.1f} mm vs replay "
+        f"{rmse_replay * 1e3:.1f} mm (target: below replay): {verdict(rmse_kv < rmse_replay)}.",
+        f"decoupled_kv final error to the taker's hand at the exchange {final * 1e3:.1f} mm mean "
+        f"(target <= {TARGET_FINAL_TO_PARTNER_M * 1e3:.0f} mm): "
+        f"{verdict(final <= TARGET_FINAL_TO_PARTNER_M)}.",
+        f"decoupled_kv peak speed / the taker's {ratio:.2f} worst (target <= "
+        f"{TARGET_PEAK_SPEED_RATIO}): {verdict(ratio <= TARGET_PEAK_SPEED_RATIO)}.",
+    ]
+
+
+def real_data_notes(results: Sequence[Mapping]) -> list[str]:
+    """What the numbers say about the paper's method on real people (data-driven remarks)."""
+    notes = []
+    by = {name: _rows(results, name) for name in FORMULATIONS}
+    if by.get("decoupled_kv") and by.get("replay"):
+        kv, rp = by["decoupled_kv"], by["replay"]
+        late = [r["arrival_time_error_s"] for r in kv if r["arrival_time_error_s"] is not None]
+        late_replay = [r["arrival_time_error_s"] for r in rp
+                       if r["arrival_time_error_s"] is not None]
+        notes.append(
+            "Timing: the DMP runs with the demonstration's tau from the detected onset, so its "
+            "arrival follows the demonstration's duration, not the new taker's: decoupled_kv "
+            f"settles {np.mean(late):+.2f} s from the exchange on average "
+            f"(spread {np.std(late):.2f} s) and replay "
+            f"{np.mean(late_replay) if late_replay else float('nan'):+.2f} s."
+            if late else "Timing: decoupled_kv never settles within the run."
+        )
+        moving = [r for r in kv if r["onset_time_s"] == 0.0]
+        if moving:
+            notes.append(
+                f"{len(moving)}/{len(kv)} handovers start with the taker already moving (onset "
+                "at the first sample): the DMP starts from rest where the human was at speed."
+            )
+    notes.append(
+        "The goal offset is one constant vector per demonstration (the baton between the two "
+        "hands, in the frame of the two people); it does not follow how a particular taker "
+        "grasps, so the final error to the taker's hand keeps the spread of that vector "
+        "between handovers (and between pairs, across pairs)."
+    )
+    return notes
+
+
+def write_pair_report(
+    path: Path,
+    *,
+    rows: Mapping[str, Sequence[Mapping]],
+    demonstrations: Mapping[int, str],
+    offsets: Mapping[int, Sequence[float]],
+    offset_given: bool,
+    skipped: Sequence[str],
+    settings_text: str,
+    elapsed_s: float | None = None,
+) -> Path:
+    """Write the ``report.md`` of the experiment on real people (within / across pairs)."""
+    path = Path(path)
+    n_handovers = len({r["bag"] for design in rows.values() for r in design})
+    parts = [
+        "# DMP handover on real people (KTH human-human handovers)",
+        "",
+        "Data: P. Khanna, M. Björkman, C. Smith, \"A Multimodal Data Set of Human Handovers "
+        "with Design Implications for Human-Robot Handovers\", IEEE RO-MAN 2023, "
+        "doi:10.1109/RO-MAN57019.2023.10309537 (MIT licence); pre-processed files from "
+        "STLHandovers (J. Fredberg, KTH 2023, MIT licence).",
+        "",
+        f"{n_handovers} handovers of {len(demonstrations)} pairs; DMP settings: {settings_text} "
+        "(the defaults, chosen on the synthetic recordings: out of sample for these people). "
+        "The robot takes the taker's role; the goal is the giver's observed hand plus the "
+        "exchange offset " + ("given on the command line." if offset_given else
+                              "learned from each pair's demonstration."),
+        "",
+        markdown_table(
+            ["pair", "demonstration", "exchange offset (mm, lwr_base)"],
+            [[str(p), f"`{demonstrations[p]}`",
+              "(" + ", ".join(f"{v * 1e3:.0f}" for v in offsets[p]) + ")"]
+             for p in sorted(demonstrations)],
+        ),
+        "",
+    ]
+    for design, design_rows in rows.items():
+        if not design_rows:
+            continue
+        what = ("learn from the pair's demonstration, drive the pair's other handovers"
+                if design == "within pair" else
+                "learn from a pair's demonstration, drive the next pair's handovers")
+        parts += [f"## {design.capitalize()} ({what})", "", real_summary_table(design_rows), "",
+                  "Targets:", "", *[f"- {line}" for line in target_lines(design_rows)], "",
+                  "The paper's claims on this data:", ""]
+        try:
+            parts += [claims_section(check_claims(design_rows)), ""]
+        except ValueError as err:
+            parts += [f"(not checked: {err})", ""]
+        parts += [*[f"- {note}" for note in real_data_notes(design_rows)], ""]
+    parts += [
+        "## Method", "",
+        "- Each handover: the taker's reach onset (`perception.segmentation.detect_reach_onset`:"
+        " held frames dropped, the run of motion with the peak speed before the exchange, a "
+        "taker already moving starts at the first sample), the exchange from the grip forces "
+        "(raw files) or the hands' first entry within 5 mm of their closest approach "
+        "(processed files), the run until 0.5 s after the exchange.",
+        "- `replay`: the demonstration's taker path shifted to the new start, no DMP.",
+        "- RMSE: to the recorded taker's hand over [onset, exchange]. Final error to the "
+        "taker's hand: at the exchange. Peak speed ratio: the robot's peak speed over the run / "
+        "the taker's over the approach. Arrival − exchange: the first time from which the path "
+        "stays within 2 cm of its end, minus the exchange time.",
+        "",
+    ]
+    if skipped:
+        parts += ["## Skipped handovers", "", *[f"- {line}" for line in skipped], ""]
+    if elapsed_s is not None:
+        parts += [f"Evaluation wall time: {elapsed_s:.1f} s.", ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(parts))
+    return path

@@ -802,6 +802,40 @@ def import_kth(
     return paths
 
 
+def write_index(out_dir: str | Path, paths: Sequence[Path], demonstration: str) -> Path:
+    """Write ``index.json`` of imported bags (``import-kth --index DEMO``), marked real.
+
+    The same layout as ``make-bags``'s index (:func:`~.reader.read_bag_index`,
+    :func:`~.reader.bundled_recordings` read it), with ``"real": true`` and each handover's
+    source, pair, set, exchange time (grip forces, or None) and duration.
+
+    Raises
+    ------
+    RecordingError
+        ``demonstration`` is not one of the bags.
+    """
+    from dmp_handover.recordings.reader import INDEX_FILE, load_recording
+
+    out = Path(out_dir)
+    sequences = []
+    for path in paths:
+        info = load_recording(path, required=(), skeleton=False, cache=False).info or {}
+        sequences.append({
+            "name": path.name, "path": path.name,
+            "role": "demonstration" if path.name == demonstration else "test",
+            "real": True, "kind": info.get("kind"), "source_file": info.get("source_file"),
+            "pair": info.get("pair"), "set": info.get("set"),
+            "exchange_time": info.get("exchange_time"), "duration": info.get("end_time"),
+        })  # fmt: skip
+    if demonstration not in [s["name"] for s in sequences]:
+        raise RecordingError(f"--index {demonstration}: not one of the imported bags")
+    index = {"generator": GENERATOR, "real": True, "source": SOURCE, "licence": LICENCE,
+             "demonstration": demonstration, "sequences": sequences}  # fmt: skip
+    target = out / INDEX_FILE
+    target.write_text(json.dumps(index, indent=2) + "\n", encoding="utf-8")
+    return target
+
+
 __all__ = [
     "DEFAULT_PROCESSED_SCALE_M",
     "KthHandover",
@@ -811,6 +845,7 @@ __all__ = [
     "read_processed",
     "read_raw",
     "read_source",
+    "write_index",
     "record_skeleton",
     "write_handover",
 ]

@@ -827,6 +827,29 @@ def read_bag_index(directory: str | Path) -> dict[str, Any]:
     return index
 
 
+#: The bundled real recordings (KTH human-human handovers), a folder of ``bags/`` with its own
+#: ``index.json`` (``make-bags`` leaves it alone).
+REAL_BAGS = "kth"
+
+
+def bundled_real_recordings() -> tuple[Path, list[Path]]:
+    """The bundled real recordings (``bags/kth``): ``(demonstration, [the others])``.
+
+    Raises
+    ------
+    RecordingError
+        As :func:`bundled_recordings`.
+    """
+    from dmp_handover.resources import bags_dir
+
+    return bundled_recordings(bags_dir() / REAL_BAGS)
+
+
+def default_demo_bag() -> Path:
+    """The recording ``dmp-handover demo`` replays by default: the real demonstration."""
+    return bundled_real_recordings()[0]
+
+
 def bundled_recordings(directory: str | Path | None = None) -> tuple[Path, list[Path]]:
     """The bundled recordings: ``(demonstration, [the other sequences])`` in index order.
 
