@@ -79,6 +79,10 @@ def _cmd_import_kth(args: argparse.Namespace) -> int:
         [Path(s) for s in args.sources], Path(args.out), processed_scale=args.processed_scale,
         pairs_dir=Path(args.pairs) if args.pairs else None, seed=args.seed,
     )
+    if args.index:
+        from dmp_handover.recordings.kth import write_index
+
+        print(write_index(Path(args.out), paths, args.index))
     for path in paths:
         print(path)
     return 0

@@ -845,8 +845,8 @@ __all__ = [
     "read_processed",
     "read_raw",
     "read_source",
-    "write_index",
     "record_skeleton",
     "write_handover",
+    "write_index",
 ]
 

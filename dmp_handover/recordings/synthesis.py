@@ -674,6 +674,13 @@ Each bag holds `/mocap/{{giver,receiver}}/{{shoulder,elbow,hand}}` (PoseStamped,
 `depth_camera_link`) and `/experiment/info` (JSON: `exchange_time`, `camera_in_mocap`, every
 parameter below and more).
 
+Real recordings: `kth/` holds real human-human handovers (KTH, imported by `dmp-handover
+import-kth`, marked real in `kth/index.json`, listed in `kth/README.md`) from P. Khanna,
+M. Björkman, C. Smith, "A Multimodal Data Set of Human Handovers with Design Implications for
+Human-Robot Handovers", IEEE RO-MAN 2023, doi:10.1109/RO-MAN57019.2023.10309537 (MIT licence,
+`kth/LICENSE.handovers_dataset`), pre-processed files from STLHandovers (J. Fredberg, KTH 2023,
+MIT licence, `kth/LICENSE.STLHandovers`). `make-bags` leaves `kth/` alone.
+
 Columns: d = distance between the partners (m); site = exchange site, the object's centre
 (x, y, z in m); H = heights giver/receiver (m); T_g, T_r = durations of the giver's and the
 receiver's primary minimum-jerk reaches (s); lag = receiver onset after giver onset (s);
