@@ -14,8 +14,7 @@ from dmp_handover.cli import main as cli_main
 from dmp_handover.errors import RecordingError
 from dmp_handover.experiment import evaluate, learn
 from dmp_handover.perception.segmentation import detect_reach_onset, drop_held_samples
-from dmp_handover.recordings import bundled_real_recordings, load_recording
-from dmp_handover.recordings import kth
+from dmp_handover.recordings import bundled_real_recordings, kth, load_recording
 from dmp_handover.recordings.reader import read_bag_index
 
 
