@@ -177,7 +177,9 @@ def _logs(graph) -> str:
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    return run_demo(None, out, progress=False, quiet=True)
+    # the synthetic demonstration: these tests check the model-based behaviour (the default
+    # bag of `dmp-handover demo` is the real bags/kth demonstration)
+    return run_demo(_bundled_bag(), out, progress=False, quiet=True)
 
 
 @pytest.mark.slow
