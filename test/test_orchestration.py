@@ -236,7 +236,7 @@ def test_demo_is_the_same_through_the_executor(demo, tmp_path):
     """The deterministic demo dispatched directly (the default) gives the result that rclpy's
     executor over in-process DDS gives, to the last bit: the tool path, the joints and every
     metric but the wall-clock ones."""
-    by_executor = run_demo(None, tmp_path, progress=False, figures=False, quiet=True,
+    by_executor = run_demo(_bundled_bag(), tmp_path, progress=False, figures=False, quiet=True,
                            dispatch="executor")  # fmt: skip
     direct, executor = demo.metrics["results"][0], by_executor.metrics["results"][0]
     assert set(direct) == set(executor)
