@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 from dmp_handover.cli import build_parser
+from dmp_handover.experiment.results import Result
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 PACKAGE = Path(__file__).resolve().parents[1] / "dmp_handover"
@@ -61,9 +62,7 @@ def _written_keys(path: Path, function: str) -> set[str]:
 def test_every_metrics_key_written_is_documented():
     text = (DOCS / "metrics.md").read_text()
     documented = set(re.findall(r"`([a-z_0-9]+)`", text))
-    evaluate = PACKAGE / "experiment" / "evaluate.py"
-    written = _written_keys(evaluate, "score_paths") | {"bag", "formulation", "onset_time_s",
-                                                          "exchange_time_s", "demo", "results"}
+    written = set(Result._names()) | {"demo", "results"}  # the rows, and the file's own keys
     demo = PACKAGE / "orchestration"
     written |= _written_keys(demo / "results.py", "demo_metrics")
     written |= _written_keys(demo / "demo.py", "run_demo") - {"bag_replay"}

@@ -177,7 +177,9 @@ def _logs(graph) -> str:
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    return run_demo(None, out, progress=False, quiet=True)
+    # the synthetic demonstration: these tests check the model-based behaviour (the default
+    # bag of `dmp-handover demo` is the real bags/kth demonstration)
+    return run_demo(_bundled_bag(), out, progress=False, quiet=True)
 
 
 @pytest.mark.slow
@@ -234,7 +236,7 @@ def test_demo_is_the_same_through_the_executor(demo, tmp_path):
     """The deterministic demo dispatched directly (the default) gives the result that rclpy's
     executor over in-process DDS gives, to the last bit: the tool path, the joints and every
     metric but the wall-clock ones."""
-    by_executor = run_demo(None, tmp_path, progress=False, figures=False, quiet=True,
+    by_executor = run_demo(_bundled_bag(), tmp_path, progress=False, figures=False, quiet=True,
                            dispatch="executor")  # fmt: skip
     direct, executor = demo.metrics["results"][0], by_executor.metrics["results"][0]
     assert set(direct) == set(executor)

@@ -14,7 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-FORMULATIONS = ("original", "bio", "decoupled", "decoupled_kv")
+from dmp_handover.experiment.variants import VARIANTS
+
+#: The variants of the tables (:data:`~dmp_handover.experiment.variants.VARIANTS`).
+FORMULATIONS = VARIANTS
 
 #: Final-error bound of claim (b) (m).
 FINAL_ERROR_BOUND_M = 0.02
@@ -370,6 +373,317 @@ def write_report(
         rel = Path(fig).name if Path(fig).parent == path.parent else str(fig)
         parts += [f"**{caption}**", "", f"![{caption}]({rel})", ""]
     parts += ["## Every sequence", "", per_sequence_table(results), ""]
+    if elapsed_s is not None:
+        parts += [f"Evaluation wall time: {elapsed_s:.1f} s.", ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(parts))
+    return path
+
+
+def method_notes(demo, trials: Sequence, run_after_exchange_s: float,
+                 exchange_offset: Sequence[float]) -> list[str]:  # fmt: skip
+    """The bullet points of the report's Method section."""
+    from_meta = sum(t.exchange_from == "exchange_time" for t in trials)
+    return [
+        "The robot takes the receiver's role: the DMP learns the three Cartesian dimensions of "
+        f"the receiver's right hand of `{Path(demo.source).name}` from its detected onset "
+        f"({demo.onset_time:.2f} s) to the exchange ({demo.end_time:.2f} s, from "
+        f"{demo.end_from}), low-passed at 8 Hz (zero phase) before learning; tau = "
+        f"{demo.t[-1]:.3f} s.",
+        "Frame: each recording's `lwr_base` (origin at the receiver's shoulder at the start, "
+        "z up, x horizontal toward the giver's shoulder), the frame of `dmp-handover learn` and "
+        "of the DMP node; metrics in metres in that frame.",
+        "Each other sequence: the DMP starts at the receiver's hand position at the receiver's "
+        "onset, detected from the data (`dmp_handover.perception.detect_onset`: speed >= 0.05 "
+        "m/s for 0.1 s), with the demonstration's tau, and is stepped at a fixed 2 ms until "
+        f"{run_after_exchange_s:g} s after the exchange ({from_meta}/{len(trials)} exchange "
+        "times from `/experiment/info`, the others at the closest approach of the hands).",
+        "The goal at every step is the giver's raw observed hand, the latest sample at or before "
+        "the step (zero-order hold, causal). `decoupled_kv` gets the goal velocity from the "
+        "causal `GoalVelocityEstimator` (5 Hz), the other formulations run with kv = 0.",
+        "RMSE: 3-D distance to the receiver's recorded hand over the approach [onset, "
+        "exchange]. Final error: at the exchange. Reversal, peak speed and time to goal: over "
+        "the whole run (the robot does not stop when the humans' hands meet; the overshoot of "
+        "Fig 6 happens around and after that moment). Final error and time to goal compare "
+        "with the giver's hand de-noised by a centred ±50 ms linear fit (offline), so marker "
+        "noise does not count as error. Reversal: per axis of `lwr_base`, (total variation − "
+        "|net displacement|) / 2, summed.",
+        "The DMP's goal is the giver's observed hand plus the exchange offset learned from the "
+        "demonstration (the receiver's hand minus the giver's at the exchange, in lwr_base: "
+        f"({', '.join(f'{v * 1e3:.0f}' for v in exchange_offset)}) mm here; zero gives the "
+        "paper's goal, the giver's hand itself). Final error and time to goal are to that goal; "
+        "`final_error_to_partner_m` is to the recorded receiver's hand at the exchange. "
+        "`replay` is the demonstration's path shifted to the start, no DMP (the baseline).",
+    ]
+
+
+def discussion(rows: Sequence[Mapping], sweeps: Sequence, default_k: float) -> list[str]:
+    """Data-driven remarks for the report: where the claims come from on this data."""
+    notes = []
+    by = {(r["bag"], r["formulation"]): r for r in rows}
+    bags = sorted({r["bag"] for r in rows})
+    if all((b, f) in by and "reversal_per_axis_m" in by[(b, f)] for b in bags
+           for f in ("decoupled", "decoupled_kv")):
+        axes = {f: np.mean([by[(b, f)]["reversal_per_axis_m"] for b in bags], axis=0)
+                for f in ("decoupled", "decoupled_kv")}
+        names = "xyz"
+        cut = int(np.argmax(axes["decoupled"] - axes["decoupled_kv"]))
+        left = int(np.argmax(axes["decoupled_kv"]))
+        worst = max(bags, key=lambda b: by[(b, "decoupled_kv")]["reversal_m"])
+        notes.append(
+            f"Reversal: the velocity term removes most along {names[cut]} "
+            f"({axes['decoupled'][cut] * 1e3:.1f} → {axes['decoupled_kv'][cut] * 1e3:.1f} mm "
+            "mean): without it the goal attractor brings the DMP to the partner's hand while "
+            "that hand still moves, and the DMP overshoots it and comes back (Fig 6). What is "
+            f"left with kv is mostly along {names[left]} "
+            f"({axes['decoupled_kv'][left] * 1e3:.1f} mm mean, worst sequence "
+            f"`{Path(worst).name}` {by[(worst, 'decoupled_kv')]['reversal_m'] * 1e3:.1f} mm): "
+            "the shape attractor replays the demonstration's displacement for the first "
+            "~70 % of tau whatever the goal, so where the exchange site lies on the other side "
+            "of the demonstration's path the DMP goes the demonstrated way first and turns back "
+            "when w_g rises; the goal velocity does not address that."
+        )
+    kv = [by[(b, "decoupled_kv")] for b in bags if (b, "decoupled_kv") in by]
+    if kv and all("partner_time_to_exchange_s" in r for r in kv):
+        finals = np.array([r["final_error_m"] for r in kv])
+        ratio = [r["time_to_goal_s"] / r["partner_time_to_exchange_s"] for r in kv
+                 if r["time_to_goal_s"] is not None]
+        text = (
+            f"Final error: decoupled_kv is within 2 cm of the hand at the exchange on "
+            f"{int(np.sum(finals < 0.02))}/{len(kv)} sequences (worst {finals.max() * 1e3:.1f} "
+            "mm)"
+        )
+        if ratio:
+            text += (f" and settles there at {np.mean(ratio):.2f} x the partner's "
+                     f"onset-to-exchange time on average (latest {np.max(ratio):.2f} x)")
+        text += (
+            ". With mu = 0.7 the goal attractor has only the last ~30 % of tau to close the "
+            "distance to the hand (the paper notes of its Fig 5 that with mu = 0.7 the DMP "
+            "reaches a changed goal only shortly after tau); the goal attractor's stiffness "
+            "decides whether that is enough"
+        )
+        k_sweep = next((r for r in sweeps if r.parameter == "K"), None)
+        if k_sweep is not None:
+            cells = [
+                f"K = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm at "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak speed"
+                for v, a in zip(k_sweep.values, k_sweep.aggregates, strict=True)
+                if v in (150.0, default_k)
+            ]
+            if cells:
+                text += " (" + "; ".join(cells) + "): arriving in time costs speed"
+        notes.append(text + ".")
+    for result in sweeps:
+        if result.parameter == "mu":
+            cells = "; ".join(
+                f"mu = {v:g}: worst final {a['decoupled_kv']['final_worst'] * 1e3:.0f} mm, RMSE "
+                f"{a['decoupled_kv']['rmse_mean'] * 1e3:.0f} mm, peak speed "
+                f"{a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's"
+                for v, a in zip(result.values, result.aggregates, strict=True)
+            )
+            notes.append(f"Switching time (mu sweep, informational): {cells}.")
+    notes.append(
+        "The defaults were chosen by the sweeps on these same recordings (no held-out set), so "
+        "the results above are in-sample for K and D; mu and sigma are the paper's, kv = D is "
+        "also the value that follows a constant-speed goal without lag (CONTRACTS §1)."
+    )
+    return notes
+
+
+def sweep_table(result, defaults) -> SweepTable:
+    """A sweep (``evaluate.SweepResult``) as a report table, with its conclusion."""
+
+    formulations = list(result.aggregates[0])
+    header = [f"swept: {result.parameter}", "K", "D", "kv"]
+    for f in formulations:
+        header += [f"{f} RMSE mean (mm)", f"{f} final worst (mm)", f"{f} reversal mean (mm)",
+                   f"{f} reached", f"{f} peak speed / partner's, worst"]
+    rows = []
+    default_index = None
+    for i, (value, cfg, agg) in enumerate(zip(result.values, result.settings, result.aggregates,
+                                              strict=True)):
+        if cfg == defaults:
+            default_index = i
+        mark = (" (default)" if cfg == defaults else "") + (" ← best" if i == result.best_index
+                                                              else "")
+        row = [f"{value:g}{mark}", f"{cfg.K:g}", f"{cfg.D:.1f}", f"{cfg.kv:.1f}"]
+        for f in formulations:
+            a = agg[f]
+            row += [f"{a['rmse_mean'] * 1e3:.1f}", f"{a['final_worst'] * 1e3:.1f}",
+                    f"{a['reversal_mean'] * 1e3:.1f}", f"{a['reached']}/{a['n']}",
+                    f"{a['speed_ratio_worst']:.2f}"]
+        rows.append(row)
+    if result.best_index is None:
+        conclusion = (f"Informational: the paper's {result.parameter} = {defaults.mu:g} is "
+                      "kept whatever this sweep shows.")
+    elif default_index == result.best_index:
+        conclusion = (f"Rule: {result.rule}. The default {result.parameter} = "
+                      f"{result.values[result.best_index]:g} is the best row of this sweep.")
+    else:
+        conclusion = (f"Rule: {result.rule}. Best row: {result.parameter} = "
+                      f"{result.values[result.best_index]:g}; the default differs.")
+    meeting = [f"{v:g} ({a['decoupled_kv']['speed_ratio_worst']:.2f} x the partner's peak "
+               "speed)" for v, a in zip(result.values, result.aggregates, strict=True)
+               if a["decoupled_kv"]["final_worst"] < 0.02]
+    conclusion += (
+        f" Rows where decoupled_kv ends within 2 cm of the observed hand on every sequence "
+        f"(claim b): {', '.join(meeting)}." if meeting else
+        " No row of this sweep has decoupled_kv within 2 cm of the observed hand at the "
+        "exchange on every sequence (claim b)."
+    )
+    return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)
+
+
+#: The issue's targets on real people for ``decoupled_kv`` with the exchange offset.
+TARGET_FINAL_TO_PARTNER_M = 0.030
+TARGET_PEAK_SPEED_RATIO = 1.5
+
+
+def real_summary_table(results: Sequence[Mapping]) -> str:
+    """Per variant on real recordings: RMSE to the taker, final error to the taker's hand,
+    peak speed ratio, arrival time error (mm, s)."""
+    header = ["variant", "n", "RMSE to the taker mean (mm)", "RMSE worst (mm)",
+              "final error to the taker's hand mean (mm)", "worst (mm)",
+              "final error to the goal mean (mm)", "peak speed / taker's mean", "worst",
+              "arrival − exchange mean (s)", "settled"]
+    rows = []
+    for name in FORMULATIONS:
+        sel = _rows(results, name)
+        if not sel:
+            continue
+        rmse = np.array([r["rmse_m"] for r in sel])
+        partner = np.array([r["final_error_to_partner_m"] for r in sel])
+        ratio = np.array([r["peak_speed_ratio"] for r in sel])
+        arrival = [r["arrival_time_error_s"] for r in sel if r["arrival_time_error_s"] is not None]
+        rows.append([name, len(sel), _mm(rmse.mean()), _mm(rmse.max()), _mm(partner.mean()),
+                     _mm(partner.max()), _mm(float(np.mean([r["final_error_m"] for r in sel]))),
+                     f"{ratio.mean():.2f}", f"{ratio.max():.2f}",
+                     f"{np.mean(arrival):+.2f}" if arrival else "—", f"{len(arrival)}/{len(sel)}"])
+    return markdown_table(header, rows)
+
+
+def target_lines(results: Sequence[Mapping]) -> list[str]:
+    """The issue's three targets for ``decoupled_kv`` on these rows, each with its verdict."""
+    kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
+    if not kv or not replay:
+        return []
+    rmse_kv = float(np.mean([r["rmse_m"] for r in kv]))
+    rmse_replay = float(np.mean([r["rmse_m"] for r in replay]))
+    final = float(np.mean([r["final_error_to_partner_m"] for r in kv]))
+    ratio = float(np.max([r["peak_speed_ratio"] for r in kv]))
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    return [
+        f"decoupled_kv mean RMSE to the taker {rmse_kv * 1e3:.1f} mm vs replay "
+        f"{rmse_replay * 1e3:.1f} mm (target: below replay): {verdict(rmse_kv < rmse_replay)}.",
+        f"decoupled_kv final error to the taker's hand at the exchange {final * 1e3:.1f} mm mean "
+        f"(target <= {TARGET_FINAL_TO_PARTNER_M * 1e3:.0f} mm): "
+        f"{verdict(final <= TARGET_FINAL_TO_PARTNER_M)}.",
+        f"decoupled_kv peak speed / the taker's {ratio:.2f} worst (target <= "
+        f"{TARGET_PEAK_SPEED_RATIO}): {verdict(ratio <= TARGET_PEAK_SPEED_RATIO)}.",
+    ]
+
+
+def real_data_notes(results: Sequence[Mapping]) -> list[str]:
+    """What the numbers say about the paper's method on real people (data-driven remarks)."""
+    notes = []
+    by = {name: _rows(results, name) for name in FORMULATIONS}
+    if by.get("decoupled_kv") and by.get("replay"):
+        kv, rp = by["decoupled_kv"], by["replay"]
+        late = [r["arrival_time_error_s"] for r in kv if r["arrival_time_error_s"] is not None]
+        late_replay = [r["arrival_time_error_s"] for r in rp
+                       if r["arrival_time_error_s"] is not None]
+        notes.append(
+            "Timing: the DMP runs with the demonstration's tau from the detected onset, so its "
+            "arrival follows the demonstration's duration, not the new taker's: decoupled_kv "
+            f"settles {np.mean(late):+.2f} s from the exchange on average "
+            f"(spread {np.std(late):.2f} s) and replay "
+            f"{np.mean(late_replay) if late_replay else float('nan'):+.2f} s."
+            if late else "Timing: decoupled_kv never settles within the run."
+        )
+        moving = [r for r in kv if r["onset_time_s"] == 0.0]
+        if moving:
+            notes.append(
+                f"{len(moving)}/{len(kv)} handovers start with the taker already moving (onset "
+                "at the first sample): the DMP starts from rest where the human was at speed."
+            )
+    notes.append(
+        "The goal offset is one constant vector per demonstration (the baton between the two "
+        "hands, in the frame of the two people); it does not follow how a particular taker "
+        "grasps, so the final error to the taker's hand keeps the spread of that vector "
+        "between handovers (and between pairs, across pairs)."
+    )
+    return notes
+
+
+def write_pair_report(
+    path: Path,
+    *,
+    rows: Mapping[str, Sequence[Mapping]],
+    demonstrations: Mapping[int, str],
+    offsets: Mapping[int, Sequence[float]],
+    offset_given: bool,
+    skipped: Sequence[str],
+    settings_text: str,
+    elapsed_s: float | None = None,
+) -> Path:
+    """Write the ``report.md`` of the experiment on real people (within / across pairs)."""
+    path = Path(path)
+    n_handovers = len({r["bag"] for design in rows.values() for r in design})
+    parts = [
+        "# DMP handover on real people (KTH human-human handovers)",
+        "",
+        "Data: P. Khanna, M. Björkman, C. Smith, \"A Multimodal Data Set of Human Handovers "
+        "with Design Implications for Human-Robot Handovers\", IEEE RO-MAN 2023, "
+        "doi:10.1109/RO-MAN57019.2023.10309537 (MIT licence); pre-processed files from "
+        "STLHandovers (J. Fredberg, KTH 2023, MIT licence).",
+        "",
+        f"{n_handovers} handovers of {len(demonstrations)} pairs; DMP settings: {settings_text} "
+        "(the defaults, chosen on the synthetic recordings: out of sample for these people). "
+        "The robot takes the taker's role; the goal is the giver's observed hand plus the "
+        "exchange offset " + ("given on the command line." if offset_given else
+                              "learned from each pair's demonstration."),
+        "",
+        markdown_table(
+            ["pair", "demonstration", "exchange offset (mm, lwr_base)"],
+            [[str(p), f"`{demonstrations[p]}`",
+              "(" + ", ".join(f"{v * 1e3:.0f}" for v in offsets[p]) + ")"]
+             for p in sorted(demonstrations)],
+        ),
+        "",
+    ]
+    for design, design_rows in rows.items():
+        if not design_rows:
+            continue
+        what = ("learn from the pair's demonstration, drive the pair's other handovers"
+                if design == "within pair" else
+                "learn from a pair's demonstration, drive the next pair's handovers")
+        parts += [f"## {design.capitalize()} ({what})", "", real_summary_table(design_rows), "",
+                  "Targets:", "", *[f"- {line}" for line in target_lines(design_rows)], "",
+                  "The paper's claims on this data:", ""]
+        try:
+            parts += [claims_section(check_claims(design_rows)), ""]
+        except ValueError as err:
+            parts += [f"(not checked: {err})", ""]
+        parts += [*[f"- {note}" for note in real_data_notes(design_rows)], ""]
+    parts += [
+        "## Method", "",
+        "- Each handover: the taker's reach onset (`perception.segmentation.detect_reach_onset`:"
+        " held frames dropped, the run of motion with the peak speed before the exchange, a "
+        "taker already moving starts at the first sample), the exchange from the grip forces "
+        "(raw files) or the hands' first entry within 5 mm of their closest approach "
+        "(processed files), the run until 0.5 s after the exchange.",
+        "- `replay`: the demonstration's taker path shifted to the new start, no DMP.",
+        "- RMSE: to the recorded taker's hand over [onset, exchange]. Final error to the "
+        "taker's hand: at the exchange. Peak speed ratio: the robot's peak speed over the run / "
+        "the taker's over the approach. Arrival − exchange: the first time from which the path "
+        "stays within 2 cm of its end, minus the exchange time.",
+        "",
+    ]
+    if skipped:
+        parts += ["## Skipped handovers", "", *[f"- {line}" for line in skipped], ""]
     if elapsed_s is not None:
         parts += [f"Evaluation wall time: {elapsed_s:.1f} s.", ""]
     path.parent.mkdir(parents=True, exist_ok=True)
