@@ -276,6 +276,11 @@ class DMPIntegrator:
         self._rows_start = 0
         self._rows_end = 0
         self._settled: list[float] | None = None
+        # temporal coupling (set_tau): the current tau, demonstration seconds per second
+        # (tau / current tau), and real time minus demonstration time (0.0 while unchanged)
+        self._tau_now = tau
+        self._ratio = 1.0
+        self._lag = 0.0
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -285,23 +290,77 @@ class DMPIntegrator:
 
     @property
     def velocity(self) -> Array:
-        """Current velocity dx/dt (units of x per second), shape (d,)."""
-        return np.array(self._vs) / self._tau
+        """Current velocity dx/dt (units of x per second), shape (d,): v / tau (eq 1)."""
+        return np.array(self._vs) / self._tau_now
 
     @property
     def time(self) -> float:
         """Time since the motion started (s)."""
+        return self._demo_time() + self._lag
+
+    def _demo_time(self) -> float:
+        r"""Time in the demonstration's scale, :math:`\tau_0 u` (equal to :attr:`time` while
+        tau is unchanged)."""
         return self._time_base + self._steps * self._fixed_dt if self._steps else self._time_base
 
     @property
+    def normalised_time(self) -> float:
+        r"""Normalised time :math:`u = \int_0^t dt' / \tau(t')` (``t / tau`` at constant tau)."""
+        return self._demo_time() / self._tau
+
+    @property
+    def tau(self) -> float:
+        """The current temporal scaling (s): the demonstration's until :meth:`set_tau`."""
+        return self._tau_now
+
+    @property
     def phase(self) -> float:
-        """Phase s of the canonical system at :attr:`time` (eq 4)."""
-        return self._phase_at(self.time)
+        """Phase s of the canonical system at :attr:`normalised_time` (eq 4)."""
+        return self._phase_at(self._demo_time())
 
     @property
     def weighting(self) -> Array:
-        """Weight of the goal attractor at :attr:`time`, shape (d,) (eq 9 for decoupled)."""
-        return self._weighting_at(self.time)
+        """Weight of the goal attractor at :attr:`normalised_time`, shape (d,) (eq 9 for
+        decoupled)."""
+        return self._weighting_at(self._demo_time())
+
+    def set_tau(self, tau: float) -> None:
+        r"""Change the temporal scaling for the next steps (temporal coupling).
+
+        The phase (eq 4) and the goal weighting (eq 9) are functions of the normalised time
+        :math:`u`, and with a time-varying :math:`\tau(t)` the transformation system reads
+
+        .. math::
+
+            \tau(t)\,\dot x = v, \qquad
+            \tau(t)\,\dot v = R\big(x, v, u, g, \tau(t)\dot g\big), \qquad
+            \dot u = \frac{1}{\tau(t)}
+
+        (eq 1, 4, 7, 11 with :math:`t/\tau` replaced by :math:`u`; at constant tau,
+        :math:`u = t/\tau`). In the demonstration's time :math:`t' = \tau_0 u` this is the
+        demonstration's own system, :math:`\tau_0\, dx/dt' = v`,
+        :math:`\tau_0\, dv/dt' = R(x, v, t'/\tau_0, g, \tau_0\, dg/dt')`, because
+        :math:`dt' = (\tau_0/\tau)\,dt` and :math:`\tau\dot g = \tau_0\, dg/dt'`. With tau
+        held over a step (like the goal), a step of ``dt`` is a step of
+        :math:`dt\,\tau_0/\tau` of the demonstration's system, taken with the same exact
+        affine RK4 maps, and the goal velocity enters multiplied by :math:`\tau/\tau_0`. The
+        state :math:`(x, v)` is continuous across a change; the velocity
+        :math:`\dot x = v/\tau` changes by the factor :math:`\tau_{old}/\tau_{new}`, so a
+        caller changes tau gradually (:class:`~dmp_handover.dmp.timing.TimingCoupler`).
+
+        While tau equals the demonstration's, :meth:`step` takes its usual path with
+        bit-identical results.
+
+        Raises
+        ------
+        ValueError
+            ``tau`` not positive and finite.
+        """
+        tau = float(tau)
+        if not (tau > 0.0 and math.isfinite(tau)):
+            raise ValueError(f"tau must be a positive finite number of seconds, got {tau!r}")
+        self._tau_now = tau
+        self._ratio = 1.0 if tau == self._tau else self._tau / tau
 
     @property
     def goal(self) -> Array:
@@ -314,7 +373,7 @@ class DMPIntegrator:
         if not 0.0 < dt < math.inf:
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         if dt != self._fixed_dt:
-            self._time_base = self.time
+            self._time_base = self._demo_time()
             self._steps = 0
             self._fixed_dt = dt
             self._settled = None
@@ -367,6 +426,8 @@ class DMPIntegrator:
             If ``dt`` is not a positive finite number, or ``goal``/``goal_velocity`` are not
             finite with d entries.
         """
+        if self._ratio != 1.0:
+            return self._step_scaled(dt, goal, goal_velocity)
         # hot path of a 500 Hz - 1 kHz loop: plain floats, no numpy until the result. The
         # inputs are checked on the result: a non-finite goal or velocity makes it non-finite
         # (IEEE: 0 * inf and 0 * nan are nan), a wrong length or type fails the arithmetic;
@@ -405,6 +466,38 @@ class DMPIntegrator:
         self._last_dt = dt
         return np.array(xs)
 
+    def _step_scaled(
+        self, dt: float, goal: ArrayLike, goal_velocity: ArrayLike | None
+    ) -> Array:
+        """:meth:`step` at a tau other than the demonstration's (see :meth:`set_tau`)."""
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+        ratio = self._ratio
+        h = dt * ratio  # demonstration seconds
+        g = _as_floats(goal, self._n_dims, "goal")
+        gd = (
+            self._backward_difference(g) if goal_velocity is None
+            else _as_floats(goal_velocity, self._n_dims, "goal_velocity")
+        )  # fmt: skip
+        gd = [value / ratio for value in gd]  # tau dg/dt = tau0 dg/dt'
+        steps = self._steps
+        if h == self._fixed_dt and steps < self._rows_end:
+            row = self._rows[steps - self._rows_start]
+        else:
+            row = self._row_for(h)
+            steps = self._steps
+        xs, vs, total = self._kernel(row, self._xs, self._vs, g, gd, self._x0)
+        if total - total != 0.0:
+            raise ValueError(
+                f"step overflowed (goal {g}, goal_velocity {gd}): inputs too large for floats"
+            )
+        self._xs = xs
+        self._vs = vs
+        self._steps = steps + 1
+        self._goal = g
+        self._last_dt = dt
+        self._lag += dt - h
+        return np.array(xs)
 
     def _backward_difference(self, goal: list[float]) -> list[float]:
         """Goal velocity: backward difference over the previous step (the time between the
