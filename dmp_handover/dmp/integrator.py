@@ -42,6 +42,9 @@ CoefficientsAt = Callable[[Array], Coefficients]
 # Online integrator: the largest chunk of maps computed on the fly (past the table or at an
 # irregular dt).
 _MAX_CHUNK = 64
+# ... and the first chunk after a change of tau (set_tau): one vectorised call costs about the
+# same for 1 and for 16 steps
+_SCALED_CHUNK = 16
 
 
 #: Columns of a step map (one row per dimension): x' = p00 x + p01 v + qg0 g + qd0 dg/dt
@@ -368,8 +371,9 @@ class DMPIntegrator:
         return np.array(self._goal)
 
     # -- stepping ------------------------------------------------------------------------
-    def _row_for(self, dt: float) -> list[float]:
-        """The step map for ``dt`` at the current time, when it is not in ``_rows``."""
+    def _row_for(self, dt: float, first_chunk: int = 1) -> list[float]:
+        """The step map for ``dt`` at the current time, when it is not in ``_rows``
+        (``first_chunk``: maps computed at once after a change of ``dt``)."""
         if not 0.0 < dt < math.inf:
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         if dt != self._fixed_dt:
@@ -390,7 +394,7 @@ class DMPIntegrator:
         # stays fixed (a jittery dt costs one single-step map)
         start = self._steps
         previous = self._rows
-        size = min(_MAX_CHUNK, max(1, 2 * (self._rows_end - self._rows_start)))
+        size = min(_MAX_CHUNK, max(first_chunk, 2 * (self._rows_end - self._rows_start)))
         t = self._time_base + (start + np.arange(size)) * dt
         chunk = rk4_maps(
             self._coefficients_at, t, np.full(size, dt), self._tau, self._D,
@@ -484,7 +488,8 @@ class DMPIntegrator:
         if h == self._fixed_dt and steps < self._rows_end:
             row = self._rows[steps - self._rows_start]
         else:
-            row = self._row_for(h)
+            # tau is held for a while (TimingCoupler): compute a few steps' maps at once
+            row = self._row_for(h, _SCALED_CHUNK)
             steps = self._steps
         xs, vs, total = self._kernel(row, self._xs, self._vs, g, gd, self._x0)
         if total - total != 0.0:

@@ -26,11 +26,24 @@ form (a 2x2 least-squares problem shared by the three axes), its residual sum of
 where :math:`N_{\text{eff}}` counts the samples as independent only once per
 ``correlation_s`` (model errors are correlated over a reach, not white), :math:`\sigma` is the
 larger of ``noise_m`` and the best cell's RMS residual, and the log-normal prior on the
-duration is broad. The **estimate** is the end point and end time :math:`t_0 + T` of the best
-cell; its **uncertainty** the posterior spread (standard deviations) of :math:`x_f` and
-:math:`t_0 + T` over the grid: the end point over all durations the partial reach does not
-rule out. Early in a reach the spread is large (any duration fits the first samples); it
-shrinks past the peak of speed.
+duration is broad. The **estimate** is the end point and the arrival time (when the profile
+comes within ``arrival_tolerance_m`` of its end point, the rule of ``arrival_time_error_s``)
+of the best cell; its **uncertainty** the posterior spread (standard deviations) of
+:math:`x_f` and of the arrival time over the grid: the end point over all durations the
+partial reach does not rule out. Early in a reach the spread is large (any duration fits the
+first samples); it shrinks past the peak of speed.
+
+Two profiles (``profile``): ``minimum_jerk`` above, and the default ``lognormal``, the
+asymmetric bell of the kinematic theory of rapid movements (Plamondon, "A kinematic theory of
+rapid human movements", Biol. Cybern. 72, 1995), whose deceleration lasts longer than its
+acceleration, as in reaches toward a partner's hand:
+:math:`m(t) = \Phi\big((\ln(t - t_0) - \mu)/\sigma\big)`, with
+:math:`\mu = \ln T - 2\sigma` (97.7 % of the distance covered at :math:`t_0 + T`) and
+:math:`\sigma` a third grid axis (:data:`LOGNORMAL_SIGMAS`). Both are linear in
+:math:`(x_0, x_f)`, so the same variable projection fits them. On the KTH handovers the
+lognormal profile predicted the end point and the arrival better than minimum jerk from 30 %
+of the reach on (``tools/prediction_study.py``); that comparison is the only choice made on
+those data.
 
 Fallback to the observed hand
 -----------------------------
@@ -70,7 +83,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import ndtr
+from scipy.special import ndtr, ndtri
 
 __all__ = ["ReachEstimate", "ReachPredictor", "ReachPredictorConfig", "minimum_jerk"]
 
@@ -109,6 +122,7 @@ class ReachPredictorConfig:
     max_rms_m: float = 0.03
     max_peak_speed_mps: float = 2.5
     max_lead_m: float = 0.8
+    arrival_tolerance_m: float = 0.02
     sample_period_s: float = 0.02
     refit_period_s: float = 0.04
     window_s: float = 3.0
@@ -145,7 +159,8 @@ class ReachEstimate(NamedTuple):
     endpoint : ndarray, shape (d,)
         Predicted end point of the reach (the observed hand when there is no fit).
     arrival_time : float
-        Predicted time the reach ends, :math:`t_0 + T` (s); nan when there is no fit.
+        Predicted time the hand comes within ``arrival_tolerance_m`` (2 cm) of the end point
+        (s), the rule of ``arrival_time_error_s``; nan when there is no fit.
     endpoint_std : ndarray, shape (d,)
         Posterior standard deviation of the end point per axis (inf without a fit).
     arrival_std : float
@@ -405,6 +420,18 @@ def _peak_speed(amplitude: Array, duration: Array, shape: Array, kind: str) -> A
     return amplitude * np.exp(0.5 * shape * shape) / (shape * math.sqrt(2.0 * math.pi) * median)
 
 
+_MJ_TAU = np.linspace(0.0, 1.0, 2001)
+_MJ_POSITION = minimum_jerk(_MJ_TAU)
+
+
+def _arrival_fraction(remaining: Array, duration: Array, shape: Array, kind: str) -> Array:
+    """Time after t0 (s) at which a profile has ``remaining`` (fraction of its amplitude) left."""
+    if kind == "minimum_jerk":
+        return duration * np.interp(1.0 - remaining, _MJ_POSITION, _MJ_TAU)
+    # Phi(z) = 1 - remaining: ln(t - t0) = ln(duration) + sigma (z - 2)
+    return duration * np.exp(shape * (ndtri(1.0 - remaining) - 2.0))
+
+
 def _fit_reach(
     t: Array, x: Array, cfg: ReachPredictorConfig, moving_at_start: bool
 ) -> _Fit:
@@ -477,7 +504,11 @@ def _fit_reach(
     score = _log_posterior(rss, cells[0], cfg, eff, n, max(sigma2_floor, rms2))
     best = int(np.argmax(score))
     endpoints = a0 + b
-    ends = t_first - cells[1] * duration + duration
+    # arrival: when the profile comes within the tolerance of its end point (the rule of
+    # arrival_time_error_s), not its asymptote
+    remaining = np.clip(cfg.arrival_tolerance_m / np.maximum(np.linalg.norm(b, axis=1), 1e-9),
+                        1e-6, 1.0)
+    ends = t_first - cells[1] * duration + _arrival_fraction(remaining, duration, cells[2], kind)
     # posterior over the coarse grid only (the refinements are denser: they would count twice)
     w = np.exp(score[:coarse] - np.max(score[:coarse]))
     w /= w.sum()
