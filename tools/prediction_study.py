@@ -42,7 +42,7 @@ from dmp_handover.perception.reach_prediction import ReachEstimate, ReachPredict
 CHEST_DISTANCE_M = 1.25  # the README's scale of the processed files' x and y
 TAKER_ONSET_SPEED = 0.05  # m/s, the project's onset threshold (perception.onset)
 TAKER_ONSET_HOLD = 0.1  # s
-DT = 0.01  # simulation step (s)
+DT = 0.02  # simulation step (s)
 SETTLE_S = 1.0  # simulated past the exchange to find where the robot ends
 ARRIVAL_TOLERANCE_M = 0.02
 FRACTIONS = np.linspace(0.0, 1.0, 21)

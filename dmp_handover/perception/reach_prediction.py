@@ -1,4 +1,4 @@
-r"""Where and when the giver's reach will end: a causal minimum-jerk fit to the partial reach.
+r"""Where and when the giver's reach will end: a causal fit of a human reach model to the reach.
 
 A human taker does not reach for where the giver's hand is now but for where the exchange will
 happen. Point-to-point human reaches follow, to a good approximation, the **minimum-jerk**
@@ -83,11 +83,20 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize
 from scipy.special import ndtr, ndtri
 
 __all__ = ["ReachEstimate", "ReachPredictor", "ReachPredictorConfig", "minimum_jerk"]
 
 Array = NDArray[np.float64]
+
+#: How many of the best cells each refinement of the grid looks around (the fit can be
+#: multi-modal early in a reach: a local refinement of the single best cell may miss the mode).
+REFINE_AROUND = (4, 2)
+#: Most evaluations of the Nelder-Mead polish of the best grid cell.
+POLISH_EVALUATIONS = 40
+#: Seconds of rest before a movement's first moving sample included in its fit.
+REST_CONTEXT_S = 0.2
 
 #: Grid of the lognormal profile's log-standard deviation sigma: 0.15-0.6 spans the reported
 #: range for reaching and pointing movements (Plamondon 1995; Plamondon et al. 2003).
@@ -126,7 +135,7 @@ class ReachPredictorConfig:
     sample_period_s: float = 0.02
     refit_period_s: float = 0.04
     window_s: float = 3.0
-    speed_window_s: float = 0.05
+    speed_window_s: float = 0.1
 
     def __post_init__(self) -> None:
         if self.profile not in ("lognormal", "minimum_jerk"):
@@ -272,8 +281,11 @@ class ReachPredictor:
         ValueError
             ``t`` not finite, or ``position`` not ``n_dims`` finite numbers.
         """
-        hand = np.asarray(position, dtype=float)
-        t = float(t)
+        try:
+            hand = np.asarray(position, dtype=float)
+            t = float(t)
+        except (TypeError, ValueError):
+            hand = np.full(0, math.nan)
         if hand.shape != (self.n_dims,) or not math.isfinite(t + float(hand.sum())):
             raise ValueError(
                 f"update: expected a finite time and {self.n_dims} finite coordinates, got "
@@ -335,8 +347,9 @@ class ReachPredictor:
         if t[-1] - t[start] < cfg.min_observed_s:
             return fallback("too early")
         # moving at the first stored sample: the reach began before it (t0 well before)
-        moving_at_start = start == 0 and speed[0] >= cfg.rest_speed_mps
-        fit = _fit_reach(t[start:], x[start:], cfg, moving_at_start)
+        # the samples at rest just before the movement are data too: they pin its start
+        before = int(np.searchsorted(t, t[start] - REST_CONTEXT_S, side="left"))
+        fit = _fit_reach(t[before:], x[before:], float(t[start]), cfg)
         spread = float(np.linalg.norm(fit.endpoint_std))
         confidence = min(1.0, max(0.0, (cfg.max_std_m - spread)
                                   / (cfg.max_std_m - cfg.good_std_m)))
@@ -357,21 +370,26 @@ class ReachPredictor:
 
 
 def _speeds(t: Array, x: Array, window: float) -> Array:
-    """Speed at each sample: backward difference over at least ``window`` seconds (causal)."""
-    back = np.searchsorted(t, t - window, side="right") - 1
-    back = np.maximum(back, 0)
-    back[0] = 0
-    span = t - t[back]
-    # the first samples: forward over the first window (no earlier samples exist)
-    first = span <= 0.0
-    if np.any(first):
-        ahead = min(len(t) - 1, int(np.searchsorted(t, t[0] + window)))
-        ahead = max(ahead, 1)
-        v0 = np.linalg.norm(x[ahead] - x[0]) / (t[ahead] - t[0])
-    speed = np.linalg.norm(x - x[back], axis=1) / np.where(first, 1.0, span)
-    if np.any(first):
-        speed[first] = v0
-    return speed
+    """Speed at each sample: the least-squares slope through the samples of the preceding
+    ``window`` seconds (causal; the rule of :mod:`~dmp_handover.perception.onset`, whose
+    noise is about 10 sigma per second per axis at 100 Hz over 0.1 s)."""
+    tc = t - t[0]
+    zero = np.zeros((1,))
+    c1 = np.concatenate([zero, np.cumsum(tc)])
+    c2 = np.concatenate([zero, np.cumsum(tc * tc)])
+    cx = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    ctx = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(tc[:, None] * x, axis=0)])
+    end = np.arange(1, len(t) + 1)
+    begin = np.minimum(np.searchsorted(tc, tc - window, side="left"), end - 2)
+    begin = np.maximum(begin, 0)
+    n = (end - begin).astype(float)
+    st = c1[end] - c1[begin]
+    stt = c2[end] - c2[begin]
+    sx = cx[end] - cx[begin]
+    stx = ctx[end] - ctx[begin]
+    det = n * stt - st * st
+    slope = (n[:, None] * stx - st[:, None] * sx) / np.where(det > 0.0, det, np.inf)[:, None]
+    return np.sqrt(np.sum(slope * slope, axis=1))
 
 
 def _movement_start(speed: Array, rest: float, ratio: float) -> int:
@@ -433,17 +451,18 @@ def _arrival_fraction(remaining: Array, duration: Array, shape: Array, kind: str
 
 
 def _fit_reach(
-    t: Array, x: Array, cfg: ReachPredictorConfig, moving_at_start: bool
+    t: Array, x: Array, t_first: float, cfg: ReachPredictorConfig
 ) -> _Fit:
     """Variable-projection fit of the reach profile (module docstring)."""
     kind = cfg.profile
-    t_first = float(t[0])
     rel = t - t_first
     n = len(t)
     log_tmin, log_tmax = math.log(cfg.min_duration_s), math.log(cfg.max_duration_s)
-    # t0 = t_first - a T: a reach seen from its start (a ~ 0.05: the onset threshold lags the
-    # start) or already under way at the first sample (a up to 0.6)
-    a_max = 0.6 if moving_at_start else 0.2
+    # t0 = t_first - a T, t_first the first moving sample: a reach seen from its start (a
+    # ~ 0.05-0.3: the speed crosses the rest threshold after t0) or already under way at the
+    # first sample (a up to 0.6); the rest samples before t_first, when there are any, rule out
+    # the starts they contradict
+    a_max = 0.6
     log_t = np.linspace(log_tmin, log_tmax, 13)
     a = np.linspace(-0.05, a_max, 10)
     shapes = np.array([1.0]) if kind == "minimum_jerk" else np.array(LOGNORMAL_SIGMAS)
@@ -484,17 +503,44 @@ def _fit_reach(
     all_cells, all_rss, all_a0, all_b = [cells], [rss], [a0], [b]
     offsets = np.stack([g.ravel() for g in np.meshgrid(*([np.arange(-1.0, 2.0)] * 3),
                                                         indexing="ij")])
-    for _ in range(2):  # refine around the best cell (log-prior included)
+    for keep in REFINE_AROUND:  # refine around the best cells (log-prior included)
         sigma2 = max(sigma2_floor, float(np.min(rss)) / n)
         score = _log_posterior(rss, cells[0], cfg, eff, n, sigma2)
-        best = cells[:, int(np.argmax(score))]
+        best = cells[:, np.argsort(score)[-keep:]]  # (3, keep)
         steps = steps / 2.0
-        cells = np.clip(best[:, None] + steps[:, None] * offsets, lows[:, None], highs[:, None])
+        cells = (best[:, :, None] + steps[:, None, None] * offsets[:, None, :]).reshape(3, -1)
+        cells = np.clip(cells, lows[:, None], highs[:, None])
         rss, a0, b = evaluate(cells)
         all_cells.append(cells)
         all_rss.append(rss)
         all_a0.append(a0)
         all_b.append(b)
+    # polish the best cell off the grid (Nelder-Mead on the log-posterior, the grid's last
+    # cell size as the initial simplex): the likelihood is sharp when the noise is low
+    sigma2 = max(sigma2_floor, float(np.min(rss)) / n)
+    score = _log_posterior(rss, cells[0], cfg, eff, n, sigma2)
+    start_cell = cells[:, int(np.argmax(score))]
+    dims = 2 if kind == "minimum_jerk" else 3
+
+    def objective(p: Array) -> float:
+        cell = start_cell.copy()
+        cell[:dims] = np.clip(p, lows[:dims], highs[:dims])
+        r = evaluate(cell[:, None])[0]
+        if not np.isfinite(r[0]):
+            return 1e300
+        return -float(_log_posterior(r, cell[:1], cfg, eff, n, sigma2)[0])
+
+    simplex = start_cell[:dims] + np.vstack([np.zeros(dims), np.diag(steps[:dims])])
+    polished = minimize(objective, start_cell[:dims], method="Nelder-Mead",
+                        options={"initial_simplex": simplex, "maxfev": POLISH_EVALUATIONS,
+                                 "xatol": 1e-4, "fatol": 1e-3})
+    cell = start_cell.copy()
+    cell[:dims] = np.clip(polished.x, lows[:dims], highs[:dims])
+    r, a1, b1 = evaluate(cell[:, None])
+    all_cells.append(cell[:, None])
+    all_rss.append(r)
+    all_a0.append(a1)
+    all_b.append(b1)
     cells = np.concatenate(all_cells, axis=1)
     rss = np.concatenate(all_rss)
     a0 = np.concatenate(all_a0)
