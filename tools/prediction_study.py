@@ -303,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/prediction_study"))
     parser.add_argument("--pairs", default="1-8")
     args = parser.parse_args(argv)
+    sys.stdout.reconfigure(line_buffering=True)  # progress as it comes
     low, high = (int(v) for v in args.pairs.split("-"))
     files = sorted(args.data.glob("P*_S*_handover_*.csv"))
     handovers = [read_handover(f) for f in files]
