@@ -12,16 +12,6 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "dmp_handover"
 
-#: Cycles known and being broken elsewhere (each a sorted tuple of its modules). Empty is the
-#: goal; a cycle not listed fails the test.
-KNOWN_CYCLES: set[tuple[str, ...]] = {
-    # experiment/evaluate.py <-> figures.py <-> learn.py: the shared settings and figure
-    # helpers move down as part of the experiment refactoring (issue of the experiment layer)
-    ("dmp_handover.experiment.evaluate", "dmp_handover.experiment.figures"),
-    ("dmp_handover.experiment.evaluate", "dmp_handover.experiment.learn"),
-    ("dmp_handover.experiment.figures", "dmp_handover.experiment.learn"),
-}
-
 #: Layer (package or module prefix) -> prefixes it must not import.
 FORBIDDEN = {
     "dmp_handover.dmp": ("rclpy", "dmp_handover.nodes", "dmp_handover.orchestration",
@@ -176,13 +166,8 @@ def _path_in(component: list[str], graph: dict[str, set[str]]) -> str:
 def test_the_package_has_no_import_cycle():
     graph = import_graph()
     assert "dmp_handover.orchestration.dispatch" in graph  # the walk found the package
-    known = {tuple(sorted(pair)) for pair in KNOWN_CYCLES}
-    unexpected = []
-    for component in cycles(graph):
-        pairs = {tuple(sorted((a, b))) for a in component for b in graph[a] & set(component)}
-        if not pairs <= known:
-            unexpected.append(_path_in(component, graph))
-    assert not unexpected, "import cycle(s): " + "; ".join(unexpected)
+    found = [_path_in(component, graph) for component in cycles(graph)]
+    assert not found, "import cycle(s): " + "; ".join(found)
 
 
 def test_the_cycle_finder_finds_a_cycle_hidden_in_a_function():

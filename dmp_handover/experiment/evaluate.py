@@ -33,20 +33,31 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dmp_handover.errors import InputError, RecordingError
-from dmp_handover.experiment import metrics
+from dmp_handover.experiment import metrics, report
 from dmp_handover.experiment.learn import (
-    DEFAULT_ALPHA,
-    DEFAULT_N_BASIS,
     Demonstration,
     exchange_time_of,
     extract_demonstration,
+    learn_demonstration,
     load_for_experiment,
     low_pass,
     reach_onset,
     robot_frame_in_mocap,
 )
 from dmp_handover.experiment.results import Result, Scores
-from dmp_handover.experiment.variants import DMP_VARIANTS, REPLAY, VARIANTS, WITH_GOAL_VELOCITY
+from dmp_handover.experiment.settings import (  # noqa: F401 - importable from here too
+    DEFAULT_ALPHA,
+    DEFAULT_N_BASIS,
+    DEFAULT_SETTINGS,
+    DmpSettings,
+)
+from dmp_handover.experiment.variants import (
+    DMP_VARIANTS,
+    REPLAY,
+    VARIANTS,
+    WITH_GOAL_VELOCITY,
+    formulation_of,
+)
 
 #: The DMP formulations of the experiment (:data:`~.variants.DMP_VARIANTS`).
 FORMULATIONS = DMP_VARIANTS
@@ -66,45 +77,6 @@ GOAL_VELOCITY_CUTOFF_HZ = 5.0
 RUN_AFTER_EXCHANGE_S = 0.5
 
 
-
-@dataclass(frozen=True)
-class DmpSettings:
-    """Parameters of the DMPs of the experiment.
-
-    ``D = 2 * damping_ratio * sqrt(K)`` (1 = critical damping, the contract's default) and
-    ``kv = kv_over_d * D`` (CONTRACTS.md §1: kv = D removes the steady lag behind a goal
-    moving at constant speed once w_g = 1).
-    """
-
-    K: float = 300.0
-    damping_ratio: float = 1.0
-    kv_over_d: float = 1.0
-    mu: float = 0.7
-    sigma: float = 0.05
-    alpha: float = DEFAULT_ALPHA
-    n_basis: int = DEFAULT_N_BASIS
-
-    def __post_init__(self) -> None:
-        for name in ("K", "damping_ratio", "sigma", "alpha"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise InputError(f"{name}: must be a finite value > 0, got {value}")
-        if not (math.isfinite(self.kv_over_d) and self.kv_over_d >= 0.0):
-            raise InputError(f"kv_over_d: must be a finite value >= 0, got {self.kv_over_d}")
-
-    @property
-    def D(self) -> float:  # noqa: N802 - the paper's symbol
-        """Damping gain."""
-        return 2.0 * self.damping_ratio * math.sqrt(self.K)
-
-    @property
-    def kv(self) -> float:
-        """Gain of the goal-velocity term of eq 11."""
-        return self.kv_over_d * self.D
-
-
-#: The defaults (mu, sigma of the paper; K, damping, kv chosen by the sweep in the report).
-DEFAULT_SETTINGS = DmpSettings()
 
 
 @dataclass(frozen=True)
@@ -391,8 +363,6 @@ def formulation_dmps(base, settings: DmpSettings) -> dict:
     """
     common = dict(K=settings.K, D=settings.D, alpha=settings.alpha, mu=settings.mu,
                   sigma=settings.sigma, n_basis=settings.n_basis)
-    from dmp_handover.experiment.variants import formulation_of
-
     return {
         name: base.with_parameters(
             formulation=formulation_of(name),
@@ -811,9 +781,6 @@ def run_evaluation(
     RecordingError, InputError
         For a recording that cannot be used (names the bag).
     """
-    from dmp_handover.experiment import report
-    from dmp_handover.experiment.learn import learn_demonstration
-
     started = time.perf_counter()
     out_dir = Path(out_dir)
     demo_path, bag_paths = resolve_bags(bags, demo)
@@ -834,7 +801,8 @@ def run_evaluation(
 
     figures: list[tuple[str, Path]] = []
     if with_figures:
-        from dmp_handover.experiment.figures import evaluation_figures
+        # imported here: matplotlib is slow to import and only the figures need it
+        from dmp_handover.experiment.trial_figures import evaluation_figures
 
         figures = evaluation_figures(out_dir, demonstration, trials, rows, paths)
     parameters = {

@@ -20,6 +20,12 @@ from numpy.typing import NDArray
 
 from dmp_handover.errors import InputError, RecordingError
 from dmp_handover.experiment.metrics import closest_approach_time, smooth_track
+from dmp_handover.experiment.settings import (  # noqa: F401 - importable from here too
+    DEFAULT_ALPHA,
+    DEFAULT_N_BASIS,
+    DEFAULT_SETTINGS,
+    DmpSettings,
+)
 from dmp_handover.perception.segmentation import EXCHANGE_TOLERANCE_M, detect_reach_onset
 from dmp_handover.transforms import Transform, lwr_base_in_mocap
 
@@ -31,11 +37,6 @@ SHOULDER_AVERAGE_S = 0.2
 
 #: Cut-off of the zero-phase low-pass applied to the demonstration before learning (Hz).
 DEMO_CUTOFF_HZ = 8.0
-
-#: Default DMP settings of the learned file (the paper's mu, sigma; K chosen by the sweep of
-#: ``dmp-handover evaluate``, see ``evaluate.DEFAULT_SETTINGS``).
-DEFAULT_N_BASIS = 50
-DEFAULT_ALPHA = 4.0
 
 
 #: Markers the experiment needs: both right hands (the DMP and its goal) and both shoulders
@@ -269,7 +270,8 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
     )
 
 
-def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | None = None):
+def learn_demonstration(demo: Demonstration, settings: DmpSettings | None = None,
+                        metadata: dict | None = None):
     """Learn the DMP of a demonstration with evaluation settings (default: the defaults).
 
     Parameters
@@ -277,7 +279,9 @@ def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | Non
     demo : Demonstration
         From :func:`extract_demonstration`.
     settings : DmpSettings, optional
-        ``dmp_handover.experiment.evaluate.DmpSettings``; the formulation is ``decoupled``.
+        :class:`~dmp_handover.experiment.settings.DmpSettings` (default
+        :data:`~dmp_handover.experiment.settings.DEFAULT_SETTINGS`); the formulation is
+        ``decoupled``.
     metadata : dict, optional
         Stored with the DMP (its YAML ``metadata`` section); ``exchange_offset`` (the
         demonstration's, m in lwr_base, see :class:`Demonstration`) is added unless given.
@@ -287,7 +291,6 @@ def learn_demonstration(demo: Demonstration, settings=None, metadata: dict | Non
     DMP
     """
     from dmp_handover.dmp import DMP
-    from dmp_handover.experiment.evaluate import DEFAULT_SETTINGS
 
     s = DEFAULT_SETTINGS if settings is None else settings
     metadata = dict(metadata or {})

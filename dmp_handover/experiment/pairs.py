@@ -32,10 +32,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dmp_handover.errors import InputError, RecordingError
+from dmp_handover.experiment import report
 from dmp_handover.experiment.evaluate import (
     DEFAULT_DT,
-    DEFAULT_SETTINGS,
-    DmpSettings,
     Trial,
     evaluate_trials,
     exchange_offset_of,
@@ -48,6 +47,7 @@ from dmp_handover.experiment.learn import (
     load_for_experiment,
 )
 from dmp_handover.experiment.results import Result
+from dmp_handover.experiment.settings import DEFAULT_SETTINGS, DmpSettings
 
 DESIGNS = ("within pair", "across pairs")
 _PAIR = re.compile(r"P(\d+)_S(\d+)_handover_(\d+)")
@@ -168,8 +168,6 @@ def run_pair_evaluation(
     InputError
         Unknown design, a bad source, or too few pairs or handovers for a design.
     """
-    from dmp_handover.experiment import report
-
     started = time.perf_counter()
     unknown = [d for d in designs if d not in DESIGNS]
     if unknown or not designs:
