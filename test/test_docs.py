@@ -101,3 +101,75 @@ def test_the_dmp_file_keys_are_documented(tmp_path):
     assert set(data) == table, f"docs/dmp.md file keys vs save: {set(data) ^ table}"
     nested = set(data["parameters"]) | set(data["demonstration"])
     assert nested <= set(re.findall(r"`([A-Za-z_]+)`", text)), nested
+
+
+# ------------------------------------------------------------------ the recording format
+REPO = PACKAGE.parent
+#: Bundled bags whose /experiment/info the page must cover: a synthetic one, a raw and a
+#: processed KTH recording (the importer writes different fields for the two kinds).
+INFO_BAGS = ("bags/handover_00", "bags/kth/P1_S1_handover_2", "bags/kth/P3_S1_handover_2")
+
+
+def _section(text: str, heading: str) -> str:
+    """The body of the ``###`` (or ``##``) section ``heading`` of a page, up to the next one."""
+    match = re.search(rf"^#{{2,3}} {re.escape(heading)}\s*$(.*?)(?=^#{{2,3}} |\Z)", text,
+                      flags=re.M | re.S)  # fmt: skip
+    assert match, f"docs/recordings.md: no section {heading!r}"
+    return match.group(1)
+
+
+def _quoted(text: str) -> set[str]:
+    return set(re.findall(r"`([^`]+)`", text))
+
+
+def _keys(value) -> set[str]:
+    """Every key of a JSON value, at any depth."""
+    if isinstance(value, dict):
+        return set(value) | {k for v in value.values() for k in _keys(v)}
+    if isinstance(value, list):
+        return {k for v in value for k in _keys(v)}
+    return set()
+
+
+def test_every_topic_type_and_frame_of_the_contract_is_on_the_recordings_page():
+    from dmp_handover.recordings import contract
+
+    text = (DOCS / "recordings.md").read_text()
+    quoted = _quoted(_section(text, "Topics")) | _quoted(_section(text, "Frames"))
+    wanted = {contract.mocap_topic(s, g) for s in contract.SUBJECTS for g in contract.SEGMENTS}
+    wanted |= {contract.SKELETON_TOPIC, contract.INFO_TOPIC, contract.POSE_STAMPED,
+               contract.MARKER_ARRAY, contract.STRING, contract.MOCAP_FRAME,
+               contract.CAMERA_FRAME, "lwr_base", *contract.SUBJECTS, *contract.SEGMENTS}
+    assert wanted - quoted == set(), f"not in docs/recordings.md: {wanted - quoted}"
+    rows = dict(re.findall(r"^\| `(/[^`]+)` \| `([^`]+)`", text, flags=re.M))
+    assert rows == {"/mocap/<subject>/<segment>": contract.POSE_STAMPED,
+                    contract.SKELETON_TOPIC: contract.MARKER_ARRAY,
+                    contract.INFO_TOPIC: contract.STRING}, "the topic table's types"
+    assert contract.expected_type(contract.mocap_topic("giver", "hand")) == contract.POSE_STAMPED
+
+
+def test_the_skeleton_table_is_the_joint_order_of_the_code():
+    from dmp_handover.recordings.azure_kinect import IDS_PER_BODY, JOINT_NAMES
+
+    section = _section((DOCS / "recordings.md").read_text(), "The skeleton (`/body_tracking_data`)")
+    documented = {int(i): name for i, name in re.findall(r"\| (\d+) \| `([A-Z_]+)`", section)}
+    assert documented == dict(enumerate(JOINT_NAMES))
+    assert f"id = body_id * {IDS_PER_BODY} + joint" in section
+
+
+def test_every_info_field_and_custom_datum_of_the_bundled_bags_is_documented():
+    import yaml
+
+    from dmp_handover.recordings import load_recording
+
+    text = (DOCS / "recordings.md").read_text()
+    info_doc = _quoted(_section(text, "`/experiment/info`"))
+    custom_doc = _quoted(_section(text, "`metadata.yaml` custom data"))
+    missing = []
+    for bag in INFO_BAGS:
+        info = load_recording(REPO / bag, skeleton=False).info
+        missing += [f"{bag}: info {k}" for k in sorted(_keys(info) - info_doc)]
+        meta = yaml.safe_load((REPO / bag / "metadata.yaml").read_text())
+        custom = meta["rosbag2_bagfile_information"]["custom_data"]
+        missing += [f"{bag}: custom_data {k}" for k in sorted(set(custom) - custom_doc)]
+    assert not missing, f"not in docs/recordings.md: {missing}"
