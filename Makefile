@@ -65,7 +65,7 @@ bench: $(BENCH_STAMP)
 bench-quick: $(STAMP)
 	$(BIN)/dmp-handover bench --quick --out out/bench
 
-# robustness (issue 8): adversarial inputs against the running graph (60 s), and dmp_node
+# robustness: adversarial inputs against the running graph (60 s), and dmp_node
 # with lwr_driver at 500 Hz on the wall clock for 10 minutes; each prints its table, exit 1 on
 # a failed check. DURATION_S=... (seconds) shortens or lengthens them.
 stress: $(STAMP)

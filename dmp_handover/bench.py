@@ -1,4 +1,4 @@
-"""``dmp-handover bench``: the benchmark suite of issue 7 (peers and the real-time budget).
+"""``dmp-handover bench``: the benchmark suite (peers and the real-time budget).
 
 Prints a table (key, median, p99, target, met, the peers and our speed-up over them) and writes
 ``DIR/bench.json`` (every figure with its distribution, the machine, the library versions and
@@ -54,7 +54,7 @@ KEYS = (
     "rss_growth_mb",
 )
 
-#: The targets of issue 7, as printed.
+#: The project's speed targets, as printed.
 TARGETS = {
     "dmp_step_us": "median <= 2 us, >= 5x movement_primitives",
     "dmp_learn_ms": "median <= 1 ms, >= 5x movement_primitives",

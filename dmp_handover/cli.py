@@ -1,4 +1,4 @@
-"""The ``dmp-handover`` command and its subcommands (CONTRACTS.md section 4).
+"""The ``dmp-handover`` command and its subcommands (docs/cli.md).
 
 Each subcommand parses its arguments here and hands the work to library code; heavy modules are
 imported lazily so that ``dmp-handover --help`` is instant. Bad input (``ValueError``, missing

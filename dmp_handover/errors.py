@@ -10,4 +10,4 @@ class InputError(ValueError):
 
 
 class RecordingError(InputError):
-    """A recording (rosbag2 directory) that does not follow CONTRACTS.md section 2."""
+    """A recording (rosbag2 directory) that does not follow docs/recordings.md."""

@@ -173,3 +173,44 @@ def test_every_info_field_and_custom_datum_of_the_bundled_bags_is_documented():
         custom = meta["rosbag2_bagfile_information"]["custom_data"]
         missing += [f"{bag}: custom_data {k}" for k in sorted(set(custom) - custom_doc)]
     assert not missing, f"not in docs/recordings.md: {missing}"
+
+
+# ------------------------------------------------------------------ self-contained references
+#: Files still being rewritten elsewhere that keep such references for now (to be emptied).
+REFERENCES_ALLOWED = frozenset({
+    "dmp_handover/nodes/dmp_node.py", "test/test_dmp_node.py", "dmp_handover/benchmarks/ros.py",
+})
+#: A file outside the repository, or a tracker's issue number ("issue 7", "issues 7 and 8").
+OUTSIDE_REFERENCE = re.compile(r"CONTRACTS(\.md)?|\bissues? #?\d+", re.IGNORECASE)
+#: This file names what it looks for (its own examples are checked below instead).
+THIS_FILE = Path(__file__).resolve().relative_to(REPO).as_posix()
+
+
+def _tracked_sources() -> list[str]:
+    import subprocess
+
+    listed = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True,
+                            check=True).stdout.split()  # fmt: skip
+    return [p for p in listed
+            if p.endswith((".py", ".md", ".yaml")) or Path(p).name == "Makefile"]  # fmt: skip
+
+
+def test_no_reference_to_a_file_outside_the_repository_nor_to_an_issue_number():
+    found = []
+    sources = _tracked_sources()
+    assert "dmp_handover/cli.py" in sources and "Makefile" in sources  # the listing works
+    for path in sources:
+        if path in REFERENCES_ALLOWED or path == THIS_FILE or not (REPO / path).is_file():
+            continue
+        for number, line in enumerate((REPO / path).read_text().splitlines(), start=1):
+            if OUTSIDE_REFERENCE.search(line):
+                found.append(f"{path}:{number}: {line.strip()}")
+    assert not found, "references to CONTRACTS.md or issue numbers:\n" + "\n".join(found)
+
+
+def test_the_reference_pattern_finds_what_it_must():
+    for text in ("see CONTRACTS.md §2", "(CONTRACTS §1)", "robustness (issue 8)", "issues 7, 8",
+                 "Issue #14"):  # fmt: skip
+        assert OUTSIDE_REFERENCE.search(text), text
+    for text in ("synchros2 PR #84", "docs/performance.md #10-#12", "the issue's targets"):
+        assert not OUTSIDE_REFERENCE.search(text), text

@@ -1,4 +1,4 @@
-"""The ROS user's parameters (issue 17): shipped parameter files, generated ones, ``--help``.
+"""The ROS user's parameters: shipped parameter files, generated ones, ``--help``.
 
 - every file of ``config/`` is a ROS 2 parameter file that rcl parses and that its nodes take
   under a namespace (``/**/<node>:``), with only declared parameters at their declared defaults
@@ -133,7 +133,7 @@ def test_generated_parameter_files_carry_the_demos_calibration(context, tmp_path
                 assert values["use_sim_time"] is True
         camera = nodes["skeleton_adapter"].get_parameter("camera_position").value
         np.testing.assert_allclose(camera, setup.camera_in_base.translation, atol=1e-12)
-        # the recordings' camera is far from the shipped default [0, 0, 0.4] (issue 17)
+        # the recordings' camera is far from the shipped default [0, 0, 0.4]
         assert np.linalg.norm(np.asarray(camera) - [0.0, 0.0, 0.4]) > 0.5
         posture = nodes["lwr_driver"].get_parameter("initial_posture").value
         np.testing.assert_allclose(posture, setup.initial_posture, atol=1e-12)

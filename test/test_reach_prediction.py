@@ -1,4 +1,4 @@
-"""The reach predictor (issue 16): where and when the giver's reach ends, causally.
+"""The reach predictor: where and when the giver's reach ends, causally.
 
 Synthetic reaches of the two models the predictor fits; tolerances from the grid's resolution
 (durations on a log grid refined twice: a half cell is 2.2 % of T) and the noise.

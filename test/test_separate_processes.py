@@ -1,4 +1,4 @@
-"""The README's one-process-per-node commands on a bundled recording (issue 17, slow).
+"""The README's one-process-per-node commands on a bundled recording (slow).
 
 ``tools/replay_processes.py`` writes the parameter files (``dmp-handover params``) and starts
 ``skeleton_adapter``, ``dmp_node``, ``lwr_driver``, ``robot_recorder`` and ``bag_replay`` as
@@ -7,7 +7,7 @@ status 0. The recording's calibration must reach the nodes: the driver's first j
 the demo's initial posture, and ``human/hand`` (the Kinect skeleton through the recording's
 camera pose) follows the giver's motion-capture hand in ``lwr_base`` within the Kinect model's
 error (raw hand RMS about 2 cm, config/skeleton_adapter.yaml): a median of 5 cm is far below
-what the shipped default camera pose gives (1-1.5 m off, issue 17). The final error against the
+what the shipped default camera pose gives (1-1.5 m off). The final error against the
 deterministic demo is not asserted: dmp_node runs on the wall clock here (see the README).
 """
 

@@ -1,4 +1,4 @@
-"""Temporal coupling (issue 16): DMPIntegrator.set_tau and the TimingCoupler."""
+"""Temporal coupling: DMPIntegrator.set_tau and the TimingCoupler."""
 
 import math
 

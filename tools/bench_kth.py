@@ -1,4 +1,4 @@
-"""Cost of the experiment on real people against the number of handovers (issue 13, scale).
+"""Cost of the experiment on real people against the number of handovers (scale).
 
 Runs ``evaluate --design within-pair`` (every variant, in memory from the processed CSV files,
 no sweep, no figures) on the first 50, 200 and all the files of a folder and prints a table:

@@ -1,4 +1,4 @@
-"""Cost of the reach predictor and of the coupled DMP step in a 500 Hz loop (issue 16).
+"""Cost of the reach predictor and of the coupled DMP step in a 500 Hz loop.
 
 Feeds a synthetic 0.45 m reach (minimum jerk, 1.1 s, 1 mm noise) sampled at 500 Hz to
 :class:`ReachPredictor` and steps a DMP with a :class:`TimingCoupler`; prints the cost per

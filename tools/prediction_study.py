@@ -1,4 +1,4 @@
-"""Study on real handovers: predicting where and when the giver's reach ends (issue 16).
+"""Study on real handovers: predicting where and when the giver's reach ends.
 
 Reads the pre-processed KTH handovers (Khanna, Björkman, Smith, RO-MAN 2023; pre-processing by
 Fredberg 2023, MIT licence; see ../shared/data/kth_handovers/README.md) with a small reader of

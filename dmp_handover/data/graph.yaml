@@ -1,4 +1,4 @@
-# The node graph of dmp_handover (CONTRACTS.md section 3), built from Python by
+# The node graph of dmp_handover (docs/ros_graph.md), built from Python by
 # dmp_handover.orchestration.build_graph (all nodes in one process and one executor, or one
 # process per node) and run over a recording by `dmp-handover demo`.
 #

@@ -3,11 +3,11 @@
 Learn the receiver's right hand from the demonstration sequence; for every other sequence and
 every formulation start the DMP where and when that sequence's receiver started moving, drive it
 with the giver's observed hand as the goal at every instant, and compare the generated path
-with the receiver's recorded response (CONTRACTS.md §4, §5).
+with the receiver's recorded response (docs/cli.md, docs/metrics.md).
 
 Conventions
 -----------
-- Frame: each recording's own robot frame ``lwr_base`` (CONTRACTS.md §3: the receiver's
+- Frame: each recording's own robot frame ``lwr_base`` (docs/ros_graph.md: the receiver's
   shoulder at the start, z up, x toward the giver's shoulder), the frame the DMP node runs in and
   the frame ``dmp-handover learn`` writes. Every metric but ``reversal_m`` is invariant to that
   rigid change of frame; ``reversal_m`` is defined per axis of the robot frame.
@@ -112,7 +112,7 @@ def load_trial(path: Path) -> Trial:
     Parameters
     ----------
     path : Path
-        A rosbag2 recording (CONTRACTS.md §2).
+        A rosbag2 recording (docs/recordings.md).
 
     Returns
     -------
@@ -463,7 +463,7 @@ def replay_path(base, trial: Trial, plan: TrialPlan) -> DrivenPath:
 
 
 def score(trial: Trial, path: DrivenPath, goal_offset: ArrayLike | None = None) -> Scores:
-    """The metrics of CONTRACTS.md §5 for one generated path (see :mod:`metrics`).
+    """The metrics of docs/metrics.md for one generated path (see :mod:`metrics`).
 
     - ``rmse_m``: over the approach, onset to exchange (the recorded partner's response; after
       the exchange both humans hold the object).

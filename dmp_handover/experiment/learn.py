@@ -1,9 +1,9 @@
-"""Learning a DMP from one recorded human hand (``dmp-handover learn``, CONTRACTS.md §4).
+"""Learning a DMP from one recorded human hand (``dmp-handover learn``, docs/cli.md).
 
 The robot takes the role of one subject of a human-human recording (by default the receiver);
 the DMP learns the three Cartesian dimensions of that subject's right hand, from the moment it
 starts moving (detected from the data) to the exchange, in the robot's frame ``lwr_base``
-(CONTRACTS.md §3: origin at that subject's shoulder at the start of the recording, z up, x
+(docs/ros_graph.md: origin at that subject's shoulder at the start of the recording, z up, x
 horizontal toward the partner's shoulder). The DMP node runs in ``lwr_base`` with the goal being
 the partner's hand in ``lwr_base`` and replaces x0 by the robot's own position at start, so the
 file it loads must hold the shape with the robot's axes; the frame name is stored in the YAML.
@@ -70,8 +70,9 @@ def robot_frame_in_mocap(rec, subject: str = "receiver") -> Transform:
     """Pose of ``lwr_base`` in ``mocap`` when the robot stands in for ``subject``.
 
     The shoulders are averaged over the first :data:`SHOULDER_AVERAGE_S` seconds of their
-    tracks (both people stand still before the handover), then CONTRACTS.md §3 is applied by
-    :func:`dmp_handover.transforms.lwr_base_in_mocap` with the robot's shoulder as origin.
+    tracks (both people stand still before the handover), then the frame of docs/ros_graph.md
+    is built by :func:`dmp_handover.transforms.lwr_base_in_mocap` with the robot's shoulder as
+    origin.
 
     Parameters
     ----------
@@ -330,7 +331,7 @@ def learn_from_bag(
     Parameters
     ----------
     bag : Path
-        A rosbag2 recording (CONTRACTS.md §2).
+        A rosbag2 recording (docs/recordings.md).
     subject : str
         Whose right hand to learn ("receiver" default, or "giver").
     out_file : Path

@@ -1,4 +1,4 @@
-"""Metrics comparing a generated hand path with the recorded humans (CONTRACTS.md section 5).
+"""Metrics comparing a generated hand path with the recorded humans (docs/metrics.md).
 
 Pure numpy functions on sampled paths: ``t`` of shape (N,) strictly increasing seconds and
 positions of shape (N, 3) metres (any rigid frame: every metric here is invariant to rotations
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: Distance under which the generated hand counts as "at the observed hand" (CONTRACTS.md §5).
+#: Distance under which the generated hand counts as "at the observed hand" (docs/metrics.md).
 GOAL_TOLERANCE_M = 0.02
 
 #: Half width of the centred window used to de-noise the observed hand (seconds).
@@ -89,7 +89,7 @@ def smooth_track(
     reduces independent marker noise of standard deviation :math:`\\sigma` to about
     :math:`\\sigma / \\sqrt{n}` for :math:`n` samples in the window. Query times with fewer than
     two samples in their window fall back to linear interpolation (short gaps are allowed by
-    CONTRACTS.md §2).
+    the recording format, docs/recordings.md).
 
     Parameters
     ----------
@@ -407,7 +407,7 @@ def time_to_goal(
     t_obs, observed : array_like
         Observed (giver's) hand, (R,) s and (R, d) m, same clock.
     tolerance_m : float
-        :math:`\\epsilon` (m), > 0; 0.02 per CONTRACTS.md §5.
+        :math:`\\epsilon` (m), > 0; 0.02 per docs/metrics.md.
     t_start : float, optional
         Motion start (s); default ``t_gen[0]``.
     half_window_s : float

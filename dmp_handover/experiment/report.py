@@ -1,6 +1,6 @@
 """Summaries, paper-claim checks and the Markdown report of ``dmp-handover evaluate``.
 
-Works on the result rows of ``metrics.json`` (CONTRACTS.md §5): dictionaries with ``bag``,
+Works on the result rows of ``metrics.json`` (docs/metrics.md): dictionaries with ``bag``,
 ``formulation``, ``rmse_m``, ``final_error_m``, ``reversal_m``, ``time_to_goal_s`` (float or None)
 and ``peak_speed_mps``.
 """
@@ -485,7 +485,7 @@ def discussion(rows: Sequence[Mapping], sweeps: Sequence, default_k: float) -> l
     notes.append(
         "The defaults were chosen by the sweeps on these same recordings (no held-out set), so "
         "the results above are in-sample for K and D; mu and sigma are the paper's, kv = D is "
-        "also the value that follows a constant-speed goal without lag (CONTRACTS §1)."
+        "also the value that follows a constant-speed goal without lag (eq 11, docs/dmp.md)."
     )
     return notes
 
@@ -534,7 +534,7 @@ def sweep_table(result, defaults) -> SweepTable:
     return SweepTable(f"Sweep of {result.parameter}", header, rows, conclusion)
 
 
-#: The issue's targets on real people for ``decoupled_kv`` with the exchange offset.
+#: The project's targets on real people for ``decoupled_kv`` with the exchange offset.
 TARGET_FINAL_TO_PARTNER_M = 0.030
 TARGET_PEAK_SPEED_RATIO = 1.5
 
@@ -563,7 +563,7 @@ def real_summary_table(results: Sequence[Mapping]) -> str:
 
 
 def target_lines(results: Sequence[Mapping]) -> list[str]:
-    """The issue's three targets for ``decoupled_kv`` on these rows, each with its verdict."""
+    """The project's three targets for ``decoupled_kv`` on these rows, each with its verdict."""
     kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
     if not kv or not replay:
         return []

@@ -1,6 +1,6 @@
 """The result rows of the experiment as dataclasses, until ``metrics.json`` is written.
 
-A :class:`Result` is one (recording, variant) row of CONTRACTS.md §5 plus the real-data fields;
+A :class:`Result` is one (recording, variant) row of docs/metrics.md plus the real-data fields;
 it reads like the JSON row it becomes (``row["rmse_m"]``, ``"x" in row``, ``dict(row)``) so
 that code written against ``metrics.json`` rows takes either, and :meth:`Result.to_json` is
 what is written.

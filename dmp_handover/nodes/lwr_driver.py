@@ -1,4 +1,4 @@
-"""``lwr_driver``: a mock KUKA LWR 4+ in FRI joint position mode (CONTRACTS.md section 3).
+"""``lwr_driver``: a mock KUKA LWR 4+ in FRI joint position mode (docs/ros_graph.md).
 
 Subscribes ``lwr/joint_trajectory`` (``trajectory_msgs/JointTrajectory``, the LWR joint names in
 any order) and publishes, once per cycle, ``joint_states`` (``sensor_msgs/JointState``: name,

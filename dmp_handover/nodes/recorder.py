@@ -7,7 +7,7 @@ recorded on the recording's clock). The bag is finalised by :meth:`close`, which
 the node is destroyed (SIGINT included).
 
 Message types: ``types`` (parallel to ``topics``), else the known type of the package's robot
-topics (CONTRACTS.md section 3), else discovered from the ROS graph once a publisher appears.
+topics (docs/ros_graph.md), else discovered from the ROS graph once a publisher appears.
 Reliability follows the publishers: best effort if every publisher seen offers only that,
 reliable otherwise. A clock that jumps back (a looping replay) is logged and recording goes on:
 the new pass then overlaps the previous one in log time.

@@ -7,7 +7,7 @@ doi:10.1109/RO-MAN57019.2023.10309537 (MIT licence); the pre-processed subset: J
 Handovers", KTH 2023, repository STLHandovers (MIT licence). Motion capture: OptiTrack,
 Motive 3.0, 120 Hz; a baton with force/torque sensors at both ends.
 
-Two source formats, one :class:`KthHandover` each, then one rosbag2 directory (CONTRACTS.md §2)
+Two source formats, one :class:`KthHandover` each, then one rosbag2 directory (docs/recordings.md)
 named after the source (``P1_S1_handover_10`` for ``P1_S1_handover_10.csv``):
 
 - **raw** handover folder (the data set's 30 CSV files, 800 samples at 120 Hz, no time column):
