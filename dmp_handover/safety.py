@@ -607,7 +607,9 @@ class SafetyEnvelope:
     limits : SafetyLimits, optional
         Default: ``SafetyLimits.from_kinematics(kinematics)``.
     dt : float
-        Control period, s (one :meth:`filter` call per period).
+        Nominal control period, s: the time between two :meth:`filter` (or :meth:`stop`) calls
+        when they do not say otherwise. Each call may give its own ``dt`` (the time since the
+        previous setpoint, as sampled): the limits are then judged on the setpoints' stamps.
     refinements : int
         Bisection steps used to find the largest acceptable step between the followed
         trajectory and the brake (each costs up to two forward kinematics).
@@ -639,6 +641,7 @@ class SafetyEnvelope:
         self.kinematics = kinematics
         self.limits = limits if limits is not None else SafetyLimits.from_kinematics(kinematics)
         self.dt = dt
+        self._step_dt = dt  # the period of the current (last) call
         self.refinements = int(refinements)
         lim = self.limits
         n = lim.n_joints
@@ -651,7 +654,8 @@ class SafetyEnvelope:
         self._target_upper = (lim.upper - lim.joint_margin).tolist()
         self._vmax: list[float] = lim.velocity.tolist()
         self._inv_amax: list[float] = (1.0 / lim.acceleration).tolist()
-        self._tool_step = lim.max_tool_speed * (1.0 - lim.tool_speed_margin) * dt
+        self._tool_speed = lim.max_tool_speed * (1.0 - lim.tool_speed_margin)
+        self._tool_step = self._tool_speed * dt
 
         self._otg = Ruckig(n, dt)
         self._inp = InputParameter(n)
@@ -709,7 +713,33 @@ class SafetyEnvelope:
     @property
     def tool_speed(self) -> float:
         """Cartesian tool speed over the last cycle, m/s."""
-        return self._last_step / self.dt
+        return self._last_step / self._step_dt
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """Joint acceleration (rad/s^2) of the last setpoint's state (new array)."""
+        return np.array(self._ddq)
+
+    @property
+    def last_dt(self) -> float:
+        """The period of the last :meth:`filter` or :meth:`stop` call, s."""
+        return self._step_dt
+
+    def _use_period(self, dt: float | None) -> None:
+        """Set the period of this call: Ruckig's cycle, the minimum duration, the tool step."""
+        if dt is None:
+            dt = self.dt
+        elif dt == self._step_dt:
+            return
+        else:
+            dt = float(dt)
+            if not (dt > 0.0 and math.isfinite(dt)):
+                raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+        if dt != self._step_dt:
+            self._step_dt = dt
+            self._otg.delta_time = dt
+            self._inp.minimum_duration = dt
+            self._tool_step = self._tool_speed * dt
 
     def reset(self, q_measured: Any) -> None:
         """Start from the measured joint position, at rest (no jump after a driver restart).
@@ -750,7 +780,7 @@ class SafetyEnvelope:
             self._ruckig_has_state = False
             return None
 
-    def filter(self, q_target: Any) -> np.ndarray:
+    def filter(self, q_target: Any, dt: float | None = None) -> np.ndarray:
         r"""The setpoint for the next control cycle, following ``q_target`` within the limits.
 
         The target is clipped into the joint range (less ``joint_margin``) and followed by
@@ -784,13 +814,22 @@ class SafetyEnvelope:
         :math:`|q_{k+1} - q_k| / \Delta t \le v_{\max}`, and the second difference is the
         acceleration averaged with a unit-area triangular kernel, so
         :math:`|q_{k+1} - 2q_k + q_{k-1}| / \Delta t^2 \le a_{\max}`, both exactly (up to
-        rounding), with no discretisation term.
+        rounding), with no discretisation term. With irregular periods (each call's ``dt``) the
+        same holds on the setpoints' stamps: :math:`|q_{k+1} - q_k| \le v_{\max} \Delta t_k`
+        and the second divided difference
+        :math:`2\,|(q_{k+1} - q_k)/\Delta t_k - (q_k - q_{k-1})/\Delta t_{k-1}| /
+        (\Delta t_k + \Delta t_{k-1}) \le a_{\max}` (its Peano kernel is positive with unit
+        area).
 
         Parameters
         ----------
         q_target : array_like, shape (n,)
             Desired joint position, rad. NaN or inf anywhere means "hold": the envelope brakes
             to rest as :meth:`stop` does.
+        dt : float, optional
+            Time from the previous setpoint to this one, s (> 0); default the nominal
+            :attr:`dt`. Ruckig's cycle, the minimum duration, the target's velocity estimate,
+            the tool-speed step and the brake all use it.
 
         Returns
         -------
@@ -800,10 +839,11 @@ class SafetyEnvelope:
         Raises
         ------
         ValueError
-            If ``q_target`` does not have shape (n,).
+            If ``q_target`` does not have shape (n,), or ``dt`` is not finite and > 0.
         RuntimeError
             If :meth:`reset` was never called.
         """
+        self._use_period(dt)
         values = np.asarray(q_target, dtype=float)
         if values.shape != (self._n,):
             raise ValueError(f"q_target must have shape ({self._n},), got {values.shape}")
@@ -811,14 +851,14 @@ class SafetyEnvelope:
             raise RuntimeError("SafetyEnvelope.reset(q_measured) must be called before filter()")
         target = values.tolist()
         if not all(map(math.isfinite, target)):
-            return self.stop()
+            return self.stop(dt)
         target = [
             lo if t < lo else (hi if t > hi else t)
             for t, lo, hi in zip(target, self._target_lower, self._target_upper, strict=True)
         ]
         target_velocity = self._zeros
         if self._have_last_target:
-            rate = 1.0 / self.dt
+            rate = 1.0 / self._step_dt
             estimate = [(t - p) * rate for t, p in zip(target, self._last_target, strict=True)]
             if all(abs(v) < m for v, m in zip(estimate, self._vmax, strict=True)):
                 target_velocity = estimate  # else a jump, not a motion: arrive at rest
@@ -870,12 +910,13 @@ class SafetyEnvelope:
             return self._commit(q, dq, ddq, EnvelopeStatus.LIMITED, checked)
         return self._commit(bq, bdq, bddq, EnvelopeStatus.BRAKING)
 
-    def stop(self) -> np.ndarray:
+    def stop(self, dt: float | None = None) -> np.ndarray:
         r"""Brake to rest within the acceleration limits, then hold.
 
         One call per control cycle, like :meth:`filter`. From joint velocity :math:`\dot q`
         the robot is at rest after :math:`T = \max_i |\dot q_i| / a_{\max,i}`, that is within
-        ``ceil(T / dt)`` cycles, on a straight line in joint space.
+        ``ceil(T / dt)`` cycles, on a straight line in joint space. ``dt``: the time since the
+        previous setpoint (default the nominal :attr:`dt`), as in :meth:`filter`.
 
         Returns
         -------
@@ -889,6 +930,7 @@ class SafetyEnvelope:
         """
         if self._status == EnvelopeStatus.IDLE:
             raise RuntimeError("SafetyEnvelope.reset(q_measured) must be called before stop()")
+        self._use_period(dt)
         self._have_last_target = False
         return self._commit(*self._brake_step(), EnvelopeStatus.BRAKING)
 
@@ -903,7 +945,7 @@ class SafetyEnvelope:
 
     def _brake_step(self) -> tuple[list[float], list[float], list[float]]:
         """State after one period of the constant-deceleration, phase-synchronised brake."""
-        q, dq, dt = self._q, self._dq, self.dt
+        q, dq, dt = self._q, self._dq, self._step_dt
         T = self._brake_time(dq)
         if T <= dt:
             # At rest within this period, at the stop point q + dq T/2.
@@ -949,7 +991,7 @@ class SafetyEnvelope:
         # The step's average speed is not enough: a brake from this state starts at the
         # step's end velocity. Its first step must be under the limit too (later ones slow
         # down along the same line).
-        dt = self.dt
+        dt = self._step_dt
         if 2.0 * h > dt:
             f = dt - 0.5 * dt * dt / (2.0 * h)
             (x, y, z) = self._tool_of([a + v * f for a, v in zip(q, dq, strict=True)])

@@ -1,0 +1,167 @@
+r"""The motion's time is the clock's time: the DMP integrated on a fixed grid up to ``now``.
+
+A control loop on a real clock does not tick at its nominal period: it jitters, runs steadily
+slow, stalls, or catches up in bursts. So the motion is not advanced by "one period per tick":
+the controller keeps the goals it observed, stamped with the time it received them
+(:class:`GoalHistory`), and each tick integrates the DMP (eq 1-11, :class:`DMPIntegrator`) on a
+fixed grid :math:`t_k = t_0 + k h` from where it was up to the tick's time
+(:class:`ClockedMotion`):
+
+- step :math:`[t_k, t_{k+1}]` holds the goal (and its velocity estimate, eq 11) observed last
+  at or before :math:`t_k`: a zero-order hold, causal (known at :math:`t_k`), so the step
+  needs nothing later than :math:`t_k` and can be taken as soon as the clock has passed
+  :math:`t_k`;
+- at a time :math:`t` inside a step the state is the cubic Hermite interpolant of the two grid
+  states (positions and velocities at both ends). Inside a step the goal is constant and the
+  solution smooth, so the interpolation error is at most
+  :math:`h^4 \max|x^{(4)}| / 384`: for the handover DMPs (K = 300, tau 0.7 s, 0.3 m,
+  :math:`|x^{(4)}| \lesssim (\sqrt K/\tau)^4 \cdot 0.3` m) under 10 nm at h = 2 ms.
+
+The grid is the nominal period split into equal parts of at most :data:`MAX_GRID_S`, so the
+DMP's precomputed step table (:meth:`DMP.step_table`) is used and every tick at the nominal
+rate lands on a grid point. A slow, jittery or bursty loop changes how often the motion is
+sampled, never how long it takes; a stall of 0.5 s costs 250 kernel steps of about 2 us.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from dmp_handover.dmp import DMP
+from dmp_handover.dmp.integrator import DMPIntegrator
+
+#: Longest grid step, s: the resolution of the goal's zero-order hold. A hand at 1.5 m/s
+#: moves 3 mm in 2 ms; the DMP, a second-order low-pass with a time constant of
+#: tau / sqrt(K) (about 40 ms), turns a hold delay of at most one step into a lag of well
+#: under that.
+MAX_GRID_S = 0.002
+#: A goal received this long after a grid time still counts as received at it (s): the float
+#: resolution of a wall-clock time in seconds (2.4e-7 s at 1.7e9 s), not a physical delay.
+TIME_TOLERANCE_S = 1e-6
+#: Goals kept at most (a 5 kHz burst for 0.8 s); the oldest go first.
+MAX_GOALS = 4096
+
+
+def grid_period(period_s: float, max_grid_s: float = MAX_GRID_S) -> float:
+    """The integration grid for a loop of nominal period ``period_s``: ``period_s / n`` with
+    the smallest whole ``n`` that makes it at most ``max_grid_s`` (so ticks at the nominal rate
+    fall on grid points)."""
+    if not (period_s > 0.0 and math.isfinite(period_s)):
+        raise ValueError(f"period_s must be positive and finite, got {period_s!r}")
+    return period_s / max(1, math.ceil(period_s / max_grid_s - 1e-9))
+
+
+class GoalHistory:
+    """The goals observed (bounded), each with its velocity estimate and the time received.
+
+    Lookups (:meth:`at`) are made at non-decreasing times; samples older than the one a lookup
+    found are dropped, since no later lookup needs them.
+    """
+
+    def __init__(self, maxlen: int = MAX_GOALS) -> None:
+        self._samples: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=maxlen)
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    def clear(self) -> None:
+        """Forget every goal."""
+        self._samples.clear()
+
+    def append(self, received_s: float, goal: np.ndarray, velocity: np.ndarray) -> None:
+        """A goal (3,) and its velocity estimate (3,), m and m/s, received at ``received_s``."""
+        self._samples.append((received_s, goal, velocity))
+
+    def latest(self) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """The last goal received ``(received_s, goal, velocity)``, or None."""
+        return self._samples[-1] if self._samples else None
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The goal and velocity received last at or before ``t`` (zero-order hold).
+
+        Before the first goal kept: the oldest one (there is none older). Raises IndexError
+        when empty.
+        """
+        samples = self._samples
+        limit = t + TIME_TOLERANCE_S
+        while len(samples) > 1 and samples[1][0] <= limit:
+            samples.popleft()
+        _, goal, velocity = samples[0]
+        return goal, velocity
+
+
+class ClockedMotion:
+    """One DMP motion that started at ``start_s`` on the node clock, sampled at any time.
+
+    Parameters
+    ----------
+    dmp : DMP
+        The DMP, with the step table at ``grid_s`` computed (:meth:`DMP.step_table`).
+    x0 : ndarray, shape (3,)
+        Start position, m (at rest).
+    start_s : float
+        Time of the start on the node clock, s.
+    grid_s : float
+        Integration grid, s (:func:`grid_period`).
+    goals : GoalHistory
+        The goals the steps hold (shared with the controller, which appends to it).
+    """
+
+    def __init__(
+        self, dmp: DMP, x0: np.ndarray, start_s: float, grid_s: float, goals: GoalHistory
+    ) -> None:
+        latest = goals.latest()
+        self._integrator: DMPIntegrator = dmp.start(
+            x0=x0, goal=None if latest is None else latest[1]
+        )
+        self.start_s = float(start_s)
+        self.grid_s = float(grid_s)
+        self._goals = goals
+        self._k = 0  # grid points integrated: the integrator is at t_k = k * grid_s
+        x = self._integrator.position
+        self._before = (x, np.zeros_like(x))  # state at t_{k-1} (at t_0 before any step)
+        self._after = (x, np.zeros_like(x))  # state at t_k
+        self.tau = float(dmp.tau)
+
+    @property
+    def grid_time(self) -> float:
+        """Time since the start the integrator has reached, s (a grid point)."""
+        return self._k * self.grid_s
+
+    @property
+    def phase(self) -> float:
+        """Phase of the canonical system (eq 4) at :attr:`grid_time`."""
+        return self._integrator.phase
+
+    def sample(self, now_s: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Position (3,) m, velocity (3,) m/s and time since the start (s) at ``now_s``.
+
+        Integrates the grid steps up to the first grid point at or after ``now_s`` (each
+        holding the goal received last at or before its start), then interpolates.
+        """
+        elapsed = max(0.0, float(now_s) - self.start_s)
+        h = self.grid_s
+        needed = math.ceil(elapsed / h - 1e-9)
+        integrator, goals = self._integrator, self._goals
+        while self._k < needed:
+            goal, velocity = goals.at(self.start_s + self._k * h)
+            self._before = self._after
+            x = integrator.step(h, goal, velocity)
+            self._after = (x, integrator.velocity)
+            self._k += 1
+        t_after = self._k * h
+        if elapsed >= t_after - 1e-12 or self._k == 0:
+            return self._after[0], self._after[1], elapsed
+        # cubic Hermite between t_{k-1} and t_k, s in [0, 1)
+        (x0, v0), (x1, v1) = self._before, self._after
+        s = (elapsed - (t_after - h)) / h
+        s2, s3 = s * s, s * s * s
+        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+        position = h00 * x0 + (h10 * h) * v0 + h01 * x1 + (h11 * h) * v1
+        d00, d10 = (6 * s2 - 6 * s) / h, 3 * s2 - 4 * s + 1
+        d01, d11 = (-6 * s2 + 6 * s) / h, 3 * s2 - 2 * s
+        velocity = d00 * x0 + d10 * v0 + d01 * x1 + d11 * v1
+        return position, velocity, elapsed
