@@ -125,7 +125,7 @@ def test_driver_fault_mid_motion_holds_then_continues_from_the_measured_posture(
 
     count, rebases = len(g.setpoints), g.monitor.rebases
     g.run(1.5, send)
-    assert g.dmp_node.state is State.RUNNING
+    assert g.dmp_node.state is State.REACHED  # resumed, and on the still hand by now
     if posture is not None:
         # The first setpoint continues from the restarted driver's posture, at rest: one
         # period from rest moves at most a_max dt^2 / 2.
@@ -185,7 +185,7 @@ def test_skeleton_lost_mid_motion_decelerates_holds_and_resumes(sim):
     hand["p"] = HAND + np.array([-0.1, 0.05, 0.05])
     velocity = np.zeros(3)
     g.run(1.5, moving_skeleton)
-    assert g.dmp_node.state is State.RUNNING
+    assert g.dmp_node.state is State.REACHED  # resumed, and on the still hand by now
     assert g.monitor.rebases == rebases  # resumed from the setpoint held: no stream restart
     # The adapter's One Euro filter has converged on the still hand; the arm is on it.
     assert np.linalg.norm(g.tool - hand["p"]) < REACHED_M + 0.002

@@ -111,7 +111,7 @@ def test_absurd_hand_positions_keep_the_arm_in_its_limits_and_workspace():
 
     with _graph() as g:
         _motion(g, absurd)
-        assert g.dmp_node.state is State.RUNNING
+        assert g.dmp_node.state in (State.RUNNING, State.REACHED)  # the motion goes on
         g.run(1.0, lambda g: g.send_hand(HAND))
         assert np.linalg.norm(g.tool - HAND) < REACHED_M
         _assert_clean(g)
@@ -140,13 +140,13 @@ def test_stamps_out_of_order_or_far_in_the_future_leave_the_goal_velocity_bounde
             g.send_hand(p, stamp_ns=g.now_ns + round(odd))
         else:
             g.send_hand(p)
-        estimates.append(float(np.linalg.norm(g.dmp_node._goal_velocity)))
+        estimates.append(float(np.linalg.norm(g.dmp_node.controller.goal_velocity)))
 
     with _graph() as g:
         g.run(0.02, moving)
         assert g.start()[0]
         g.run(1.2, moving)
-        assert g.dmp_node.state is State.RUNNING
+        assert g.dmp_node.state in (State.RUNNING, State.REACHED)  # the motion goes on
         assert max(estimates) <= speed * (1.0 + 1e-9)
         assert max(estimates) > 0.1 * speed  # the estimate does work between the odd stamps
         g.run(0.8, moving)  # the hand stopped at 1.0 s
