@@ -682,6 +682,9 @@ class SafetyEnvelope:
         self._widened = False
         self._last_target = [0.0] * n
         self._have_last_target = False
+        self._last_slope = [0.0] * n  # (last target - the one before) / the period between
+        self._last_target_dt = dt
+        self._have_target_slope = False
         self._status = EnvelopeStatus.IDLE
         self._last_step = 0.0  # tool displacement over the last cycle, m
 
@@ -767,7 +770,7 @@ class SafetyEnvelope:
         self._stop_lower = [min(a, b) for a, b in zip(self._lower, self._q, strict=True)]
         self._stop_upper = [max(a, b) for a, b in zip(self._upper, self._q, strict=True)]
         self._widened = self._stop_lower != self._lower or self._stop_upper != self._upper
-        self._have_last_target = False
+        self._have_last_target = self._have_target_slope = False
         self._status = EnvelopeStatus.HOLDING
         self._last_step = 0.0
 
@@ -780,12 +783,16 @@ class SafetyEnvelope:
             self._ruckig_has_state = False
             return None
 
-    def filter(self, q_target: Any, dt: float | None = None) -> np.ndarray:
+    def filter(
+        self, q_target: Any, dt: float | None = None, target_velocity: Any = None
+    ) -> np.ndarray:
         r"""The setpoint for the next control cycle, following ``q_target`` within the limits.
 
         The target is clipped into the joint range (less ``joint_margin``) and followed by
         Ruckig's time-optimal trajectory, with the target's velocity estimated from the last
-        two targets (zero when they jump faster than the speed limits) and a minimum duration
+        three targets and their times (the slope of the quadratic through them at the last,
+        exact for a target at constant acceleration however the calls are spaced; zero when
+        they jump faster than the speed limits) and a minimum duration
         of one period, so that a target sequence that already respects every limit comes out
         unchanged (Ruckig then interpolates it exactly). The candidate state
         :math:`(q', \dot q')` after one period is accepted when
@@ -830,6 +837,9 @@ class SafetyEnvelope:
             Time from the previous setpoint to this one, s (> 0); default the nominal
             :attr:`dt`. Ruckig's cycle, the minimum duration, the target's velocity estimate,
             the tool-speed step and the brake all use it.
+        target_velocity : array_like, shape (n,), optional
+            The target's velocity (rad/s) when the caller knows it (after a long gap the
+            estimate from the targets is the velocity in its middle); default: estimated.
 
         Returns
         -------
@@ -856,13 +866,26 @@ class SafetyEnvelope:
             lo if t < lo else (hi if t > hi else t)
             for t, lo, hi in zip(target, self._target_lower, self._target_upper, strict=True)
         ]
-        target_velocity = self._zeros
+        given_velocity, target_velocity = target_velocity, self._zeros
+        dt = self._step_dt
         if self._have_last_target:
-            rate = 1.0 / self._step_dt
-            estimate = [(t - p) * rate for t, p in zip(target, self._last_target, strict=True)]
+            # the target's velocity at its time: the derivative of the quadratic through the
+            # last three targets (exact for a target moving at constant acceleration, at any
+            # spacing of the calls), or the difference of the last two after a (re)start
+            rate = 1.0 / dt
+            slope = [(t - p) * rate for t, p in zip(target, self._last_target, strict=True)]
+            estimate = slope
+            if self._have_target_slope:
+                w = dt / (dt + self._last_target_dt)
+                estimate = [v + w * (v - u) for v, u in zip(slope, self._last_slope, strict=True)]
+            self._last_slope = slope
+            self._have_target_slope = True
+            if given_velocity is not None:
+                estimate = np.asarray(given_velocity, dtype=float).tolist()
             if all(abs(v) < m for v, m in zip(estimate, self._vmax, strict=True)):
                 target_velocity = estimate  # else a jump, not a motion: arrive at rest
         self._last_target = target
+        self._last_target_dt = dt
         self._have_last_target = True
 
         inp, out = self._inp, self._out
@@ -931,7 +954,7 @@ class SafetyEnvelope:
         if self._status == EnvelopeStatus.IDLE:
             raise RuntimeError("SafetyEnvelope.reset(q_measured) must be called before stop()")
         self._use_period(dt)
-        self._have_last_target = False
+        self._have_last_target = self._have_target_slope = False
         return self._commit(*self._brake_step(), EnvelopeStatus.BRAKING)
 
     # -- internals ------------------------------------------------------------------------------

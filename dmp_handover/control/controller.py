@@ -93,6 +93,15 @@ MOTION_PARAMETERS = (*DMP_PARAMETERS, "dmp_file", "orientation", "exchange_offse
 #: A cycle whose period exceeds this many nominal periods is counted late (it took the place of
 #: a missed tick); the motion's time is the clock's time either way.
 LATE_PERIODS = 1.5
+#: IK iterations per tick: one leaves a residual that grows with the step (so with the tick's
+#: period), whose changes at irregular ticks would reach the envelope's velocity estimate as
+#: noise; two leave it negligible (its square).
+IK_ITERATIONS = 2
+#: A period longer than this many nominal ones is a gap (the loop stalled): the IK catches up
+#: along the DMP's path in steps of at most GAP_STEP_PERIODS nominal periods, as a loop that
+#: had kept running would have (its null-space posture task is a rate, integrated in time).
+GAP_PERIODS = 5.0
+GAP_STEP_PERIODS = 5.0
 #: Reached: the setpoint within this distance of the goal (m). A hand closing on an object
 #: takes it from within about a finger's width; 1 cm is also ten times the IK's tolerance.
 REACHED_DISTANCE_M = 0.01
@@ -606,12 +615,8 @@ class HandoverController:
             dt = min(dt, self._period_s)  # from rest: no motion to account for in a gap
         envelope = self._envelope
         if moving:
-            x, v, elapsed = self._motion.sample(now)
-            ik = self._kinematics.solve(
-                x, self._q_ik, max_joint_step=self._velocity_limit * dt, **self._orientation_task
-            )
-            self._q_ik = ik.q
-            q = envelope.filter(ik.q, dt)
+            x, v, elapsed, q_target, target_velocity = self._step_motion(dt, now)
+            q = envelope.filter(q_target, dt, target_velocity)
             if envelope.status != EnvelopeStatus.TRACKING:
                 self.limits_hit += 1
             self._setpoint_x, self._setpoint_v, self._time_from_start = x, v, elapsed
@@ -639,6 +644,38 @@ class HandoverController:
             velocity=np.asarray(self._setpoint_v, dtype=float),
             orientation=self._quaternion,
         )
+
+    def _step_motion(
+        self, dt: float, now: float
+    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray | None]:
+        """The DMP at ``now`` (position, velocity, time since the start) and its joint target,
+        ``dt`` after the last setpoint: the IK from its own last solution (a continuous joint
+        path), and the target's velocity when the envelope cannot estimate it from its last
+        two targets (after a gap)."""
+        solve, task, limit = self._kinematics.solve, self._orientation_task, self._velocity_limit
+        motion = self._motion
+        if dt <= GAP_PERIODS * self._period_s:
+            x, v, elapsed = motion.sample(now)
+            ik = solve(x, self._q_ik, max_joint_step=limit * dt, iterations=IK_ITERATIONS, **task)
+            self._q_ik = ik.q
+            return x, v, elapsed, ik.q, None
+        n = math.ceil(dt / (GAP_STEP_PERIODS * self._period_s) - 1e-9)
+        h = dt / n
+        start = now - dt
+        solutions = [self._q_ik]
+        for i in range(1, n + 1):
+            x, v, elapsed = motion.sample(now if i == n else start + i * h)
+            ik = solve(x, solutions[-1], max_joint_step=limit * h, iterations=IK_ITERATIONS,
+                       **task)  # fmt: skip
+            solutions.append(ik.q)
+        self._q_ik = solutions[-1]
+        # the slope at the end of the last steps: the quadratic through the last three
+        q2, q1 = solutions[-1], solutions[-2]
+        if n > 1:
+            velocity = (3.0 * q2 - 4.0 * q1 + solutions[-3]) / (2.0 * h)
+        else:
+            velocity = (q2 - q1) / h
+        return x, v, elapsed, q2, velocity
 
     def _check_reached(self, elapsed: float) -> None:
         if elapsed < self._motion.tau or self._goal is None:
