@@ -1,9 +1,11 @@
-"""dmp_node alone, fed by a test publisher, on simulated time stepped by the test (issue 6).
+"""dmp_node alone, fed by a test publisher, on simulated time stepped by the test.
 
 The rig publishes ``/clock`` in steps of one control period (2 ms), the partner's hand on
 ``human/hand`` and ``joint_states`` (a perfect driver: the measured joints are the last
 setpoint), then runs the executor until no callback is ready, so every control cycle runs
-exactly once per step and nothing depends on the machine's speed.
+exactly once per step and nothing depends on the machine's speed. The behaviour itself (states,
+input policy, timing) is tested on a float clock in ``test_controller.py``; these tests check
+that the node publishes what the controller computes, its parameters and services.
 """
 
 from __future__ import annotations
@@ -21,10 +23,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from dmp_handover.dmp import DMP, GoalVelocityEstimator
+from dmp_handover.control import ControllerConfig, HandoverController
+from dmp_handover.dmp import DMP
 from dmp_handover.kinematics import LwrKinematics
 from dmp_handover.nodes.dmp_node import DmpNode, State
-from dmp_handover.safety import SafetyEnvelope, SafetyLimits
+from dmp_handover.safety import SafetyLimits
 
 pytestmark = pytest.mark.ros
 
@@ -205,54 +208,61 @@ def test_gain_parameters_default_to_the_dmp_file(make_rig, dmp_file):
     assert rig.node.dmp.K == pytest.approx(stored.K)
 
 
-def test_setpoints_follow_the_library_step_through_ik(make_rig, kinematics, dmp_file):
-    """Cartesian setpoints are DMP.step with the latest goal and its causal velocity; joint
-    setpoints are that point through the LWR IK and the safety envelope."""
+def test_the_node_publishes_what_the_controller_computes(make_rig, kinematics, dmp_file):
+    """The node turns messages into the controller's observations and its setpoints into
+    messages: a HandoverController fed the same hand and joint states at the same times gives
+    the same Cartesian and joint setpoints, stamped with the tick's time."""
     rig = make_rig(auto_start=False)
 
     def hand(now_ns: int) -> np.ndarray:  # the partner's hand drifting at 0.1 m/s toward -x
         return START_HAND + np.array([-0.1, 0.02, 0.0]) * (now_ns - T0_NS) * 1e-9
 
+    controller = HandoverController(
+        DMP.load(dmp_file), kinematics, ControllerConfig(auto_start=False),
+        SafetyLimits.from_kinematics(kinematics),
+    )  # fmt: skip
+    names = list(kinematics.joint_names)
+    q = rig.q.copy()
+    for k in range(5):  # what the rig sent before the start (joints at rest, moving hand)
+        now_ns = T0_NS + (k + 1) * PERIOD_NS
+        controller.observe_hand(hand(now_ns), now_ns * 1e-9, now_ns * 1e-9)
+        controller.observe_joints(names, q, now_ns * 1e-9, now_ns * 1e-9)
     rig.step(hand, n=5)
-    q0 = rig.q.copy()
     assert rig.call(rig.start_client).success
     assert rig.node.state is State.RUNNING
+    assert controller.start(rig.now_ns * 1e-9)[0]
     n_cycles = 400
     rig.setpoints.clear()
     rig.cartesian.clear()
-    start_ns = rig.now_ns
     rig.step(hand, n=n_cycles)
     assert len(rig.setpoints) == n_cycles
-
-    # The same chain, computed here from the library alone.
-    dmp = DMP.load(dmp_file)
-    estimator = GoalVelocityEstimator(3, cutoff_hz=5.0)
-    for k in range(5):
-        estimator.update((T0_NS + (k + 1) * PERIOD_NS) * 1e-9, hand(T0_NS + (k + 1) * PERIOD_NS))
-    x0 = kinematics.forward(q0)[:3, 3]
-    goal = hand(start_ns - PERIOD_NS)
-    it = dmp.start(x0=x0, goal=goal)
-    toward = (goal - x0) * np.array([1.0, 1.0, 0.0])
-    palm = kinematics.handover_rotation(toward)[:, 2]
-    orientation_task = {"palm": {"palm_normal": palm}, "free": {}}[rig.node.get_parameter(
-        "orientation").value]  # the node's default orientation task
-    envelope = SafetyEnvelope(kinematics, SafetyLimits.from_kinematics(kinematics), PERIOD_S)
-    envelope.reset(q0)
-    q_ik = q0  # the IK is warm-started from its own last solution, not the envelope's output
+    now_ns = T0_NS + 6 * PERIOD_NS
     for k in range(n_cycles):
-        sample_ns = start_ns + k * PERIOD_NS  # the hand sent just before cycle k
-        goal = hand(sample_ns)
-        velocity = estimator.update(sample_ns * 1e-9, goal)
-        x = it.step(PERIOD_S, goal, velocity)
-        ik = kinematics.solve(x, q_ik, **orientation_task,
-                              max_joint_step=kinematics.velocity_limit * PERIOD_S)  # fmt: skip
-        q_ik = ik.q
-        q = envelope.filter(ik.q)
+        # the inputs of step k (at now_ns), then the tick one period later
+        controller.observe_hand(hand(now_ns), now_ns * 1e-9, now_ns * 1e-9)
+        controller.observe_joints(names, q, now_ns * 1e-9, now_ns * 1e-9)
+        now_ns += PERIOD_NS
+        setpoint = controller.tick(now_ns * 1e-9)
+        q = setpoint.positions
+        assert rig.setpoints[k][0] == now_ns  # stamped with the time it is meant for
         # Same operations on the same numbers: equal up to rounding.
-        np.testing.assert_allclose(rig.cartesian[k], x, atol=1e-9)
-        np.testing.assert_allclose(rig.setpoints[k][1], q, atol=1e-9)
+        np.testing.assert_allclose(rig.cartesian[k], setpoint.position, atol=1e-9)
+        np.testing.assert_allclose(rig.setpoints[k][1], setpoint.positions, atol=1e-9)
     # and the arm got somewhere: the tool moved toward the hand by more than 10 cm
+    x0 = controller.motion_start
     assert np.linalg.norm(kinematics.forward(rig.q)[:3, 3] - x0) > 0.1
+
+
+def test_exchange_offset_parameter_moves_the_goal(make_rig):
+    rig = make_rig(auto_start=False)
+    assert list(rig.node.get_parameter("exchange_offset").value) == []  # the DMP file's: none
+    np.testing.assert_allclose(rig.node.controller.exchange_offset, 0.0)
+    assert rig.node.set_parameters([Parameter("exchange_offset", value=[0.0, 0.05, 0.0])])[
+        0].successful
+    refused = rig.node.set_parameters([Parameter("exchange_offset", value=[0.0, 0.05])])[0]
+    assert not refused.successful and "exchange_offset" in refused.reason
+    rig.step(START_HAND, n=3)
+    np.testing.assert_allclose(rig.node.controller.goal, START_HAND + np.array([0.0, 0.05, 0.0]))
 
 
 def test_start_is_refused_without_a_goal_or_joint_states(make_rig):
@@ -282,40 +292,6 @@ def test_reset_returns_to_idle_and_stops_the_setpoints(make_rig):
     rig.step(START_HAND, n=50)
     assert len(rig.setpoints) == count  # IDLE publishes nothing
     assert rig.call(rig.start_client).success  # a new motion from where the arm is
-
-
-def _approaching(speed_mps: float, direction: float, after_s: float = 0.2):
-    """A hand still for ``after_s``, then moving along x at ``speed_mps`` (sign: direction)."""
-
-    def hand(now_ns: int) -> np.ndarray:
-        moving = max(0.0, (now_ns - T0_NS) * 1e-9 - after_s)
-        return START_HAND + np.array([direction * speed_mps * moving, 0.0, 0.0])
-
-    return hand
-
-
-def test_auto_start_when_the_hand_moves_toward_the_robot(make_rig):
-    rig = make_rig(onset_speed_mps=0.15, onset_duration_s=0.1)
-    rig.step(_approaching(0.0, -1.0), n=100)
-    assert rig.node.state is State.IDLE  # a still hand starts nothing
-    rig.close()
-    rig = make_rig(onset_speed_mps=0.15, onset_duration_s=0.1)
-    rig.step(_approaching(0.4, -1.0), n=100)  # 0.2 s still
-    assert rig.node.state is State.IDLE
-    # Toward the robot (-x) at 0.4 m/s: the onset needs the speed estimate (a 0.1 s window) above
-    # 0.15 m/s for 0.1 s, so it is found within 0.1 + 0.1 s of the hand starting to move.
-    rig.step(_approaching(0.4, -1.0), n=125)
-    assert rig.node.state is State.RUNNING
-
-
-def test_no_auto_start_when_the_hand_moves_away_or_auto_start_is_off(make_rig):
-    rig = make_rig()
-    rig.step(_approaching(0.4, +1.0), n=300)  # away from the robot (+x)
-    assert rig.node.state is State.IDLE
-    rig.close()
-    rig = make_rig(auto_start=False)
-    rig.step(_approaching(0.4, -1.0), n=300)
-    assert rig.node.state is State.IDLE
 
 
 def test_silent_goal_decelerates_and_holds_within_limits(make_rig):
@@ -384,16 +360,3 @@ def test_dmp_gains_change_between_motions_only(make_rig):
     assert not missing.successful
     assert rig.node.dmp.K == pytest.approx(300.0)  # nothing refused was applied
     assert rig.call(rig.start_client).success  # and the new DMP runs
-
-
-def test_time_jumping_back_resets_to_idle(make_rig):
-    rig = make_rig(auto_start=False)
-    rig.step(START_HAND, n=3)
-    assert rig.call(rig.start_client).success
-    rig.step(START_HAND, n=20)
-    rig.now_ns = T0_NS - 10 * PERIOD_NS  # a looping replay starts over
-    rig.step(START_HAND, n=2)
-    assert rig.node.state is State.IDLE
-    count = len(rig.setpoints)
-    rig.step(START_HAND, n=20)
-    assert len(rig.setpoints) == count

@@ -283,7 +283,9 @@ class HandoverController:
         self._q_ik: np.ndarray | None = None
         self._last_tick_s: float | None = None
         self._last_stamp_s = 0.0  # stamp of the last setpoint (or of the envelope's reset)
-        self._motion_offset = self._configured_offset()
+        self._config_offset = self._configured_offset()
+        self._motion_offset = self._config_offset  # the offset of the motion under way
+        self._goals_offset = self._config_offset  # the offset of the goals in the history
         self._rotation = np.eye(3)
         self._quaternion = (0.0, 0.0, 0.0, 1.0)
         self._orientation_task: dict[str, np.ndarray] = {}
@@ -356,7 +358,7 @@ class HandoverController:
     @property
     def exchange_offset(self) -> np.ndarray:
         """The offset added to the hand for the next motion's goal, m (``lwr_base``)."""
-        return self._configured_offset()
+        return self._config_offset.copy()
 
     @property
     def motion_start(self) -> np.ndarray:
@@ -416,8 +418,9 @@ class HandoverController:
     def _set_state(self, state: State, reason: str) -> None:
         self._state, self._state_reason = state, reason
 
-    def _goal_of(self, hand: np.ndarray) -> tuple[np.ndarray, bool]:
-        return self._workspace.clamp(hand + self._motion_offset)
+    def _active_offset(self) -> np.ndarray:
+        """The offset goals get now: the motion's own, or (idle) the one configured."""
+        return self._config_offset if self._state is State.IDLE else self._motion_offset
 
     # ------------------------------------------------------------------ inputs
     def observe_hand(self, position: Sequence[float], stamp: float | None, now: float) -> None:
@@ -431,7 +434,11 @@ class HandoverController:
         if hand.shape != (3,) or not np.all(np.isfinite(hand)):
             self._drop("hand_not_finite", "human/hand with a non-finite position: dropped")
             return
-        goal, clamped = self._goal_of(hand)
+        offset = self._active_offset()
+        if offset is not self._goals_offset:
+            self._goals.clear()
+            self._goals_offset = offset
+        goal, clamped = self._workspace.clamp(hand + offset)
         if clamped:
             self._emit(
                 "warning",
@@ -507,13 +514,12 @@ class HandoverController:
         q = self._q_command.copy() if resume else self._q_measured.copy()
         x0 = self._kinematics.forward(q)[:3, 3]
         # the goals of this motion carry the offset in force now
-        offset = self._configured_offset()
-        if not np.array_equal(offset, self._motion_offset):
-            self._motion_offset = offset
+        self._motion_offset = self._config_offset
+        if self._motion_offset is not self._goals_offset:
             self._goals.clear()
-            goal, _ = self._goal_of(self._hand)
-            self._goal = goal
-            self._goals.append(self._goal_received_s, goal, self._goal_velocity)
+            self._goals_offset = self._motion_offset
+            self._goal = self._workspace.clamp(self._hand + self._motion_offset)[0]
+            self._goals.append(self._goal_received_s, self._goal, self._goal_velocity)
         self._motion = ClockedMotion(self._dmp, x0, now, self._grid_s, self._goals)
         if not resume:
             self._envelope.reset(q)
@@ -771,6 +777,9 @@ class HandoverController:
         onset_changed = (config.onset_speed_mps, config.onset_duration_s) != (
             self.config.onset_speed_mps, self.config.onset_duration_s)  # fmt: skip
         self.config, self._dmp, self._dmp_file, self._gains = config, dmp, path, gains
+        offset = self._configured_offset()
+        if not np.array_equal(offset, self._config_offset):
+            self._config_offset = offset
         if onset_changed:
             self._onset = self._new_onset_detector()
         if differs & {"dmp_file", *DMP_PARAMETERS}:
