@@ -10,13 +10,15 @@ envelope, publications) and a *partner* node that plays the rest of the world:
   ``lwr_driver`` at 1 kHz is an option: ``driver="lwr_driver"``);
 - a subscription to ``lwr/joint_trajectory`` that notes when each setpoint arrives.
 
-``DmpNode`` is measured from a subclass that only wraps its two callbacks with clock reads
-(``_on_hand``, ``_on_control_tick``): what runs in between is the node's own code, unchanged.
+``DmpNode`` is measured through the public methods of its controller
+(:class:`~dmp_handover.control.HandoverController`): ``observe_hand`` and ``tick`` are wrapped
+with clock reads on the instance; what runs in between is the controller's own code, unchanged.
 
 Definitions
 -----------
 cycle
-    Wall time inside one control-timer callback (goal, DMP step, IK, envelope, publish).
+    Wall time of one ``HandoverController.tick`` (DMP at the clock's time, IK, envelope); the
+    node's publishing follows it (in transport out).
 interval, late
     Wall time between the starts of two consecutive control callbacks; a cycle is *late* when
     its interval exceeds 1.5 nominal periods (it then took the place of a missed tick).
@@ -89,8 +91,8 @@ class _Log:
     capacity: int
     tick_start: np.ndarray = field(init=False)
     tick_end: np.ndarray = field(init=False)
-    tick_stamp: np.ndarray = field(init=False)  # header stamp of the published setpoint, 0: none
-    tick_hand: np.ndarray = field(init=False)  # stamp of the latest hand the cycle used
+    tick_stamp: np.ndarray = field(init=False)  # stamp of the setpoint (us), 0: none
+    tick_hand: np.ndarray = field(init=False)  # stamp of the latest hand the cycle used (us)
     ticks: int = 0
     hand_stamp: np.ndarray = field(init=False)
     hand_arrival: np.ndarray = field(init=False)
@@ -108,47 +110,41 @@ class _Log:
         self.latest_hand = 0
 
 
-def _timed_dmp_node_class():
-    """A ``DmpNode`` whose hand and control callbacks are timed from outside."""
-    from dmp_handover.nodes.dmp_node import DmpNode
-
+def _time_controller(controller, log: _Log) -> None:
+    """Wrap the controller's ``observe_hand`` and ``tick`` (instance attributes) with clock
+    reads into ``log``; hand stamps and setpoint stamps are kept in microseconds."""
     clock = time.perf_counter_ns
+    observe, tick = controller.observe_hand, controller.tick
 
-    class TimedDmpNode(DmpNode):
-        bench_log: _Log | None = None
+    def timed_observe(position, stamp, now):
+        arrival = clock()
+        observe(position, stamp, now)
+        if log.recording:
+            key = round((stamp or now) * 1e6)
+            log.latest_hand = key
+            i = log.hands
+            if i < len(log.hand_stamp):
+                log.hand_stamp[i] = key
+                log.hand_arrival[i] = arrival
+                log.hands = i + 1
 
-        def _on_hand(self, msg) -> None:  # the subscription calls the override
-            arrival = clock()
-            super()._on_hand(msg)
-            log = self.bench_log
-            if log is not None and log.recording:
-                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                log.latest_hand = stamp
-                i = log.hands
-                if i < len(log.hand_stamp):
-                    log.hand_stamp[i] = stamp
-                    log.hand_arrival[i] = arrival
-                    log.hands = i + 1
+    def timed_tick(now):
+        start = clock()
+        setpoint = tick(now)
+        end = clock()
+        if log.recording:
+            i = log.ticks
+            if i < log.capacity:
+                log.tick_start[i] = start
+                log.tick_end[i] = end
+                if setpoint is not None:
+                    log.tick_stamp[i] = round(setpoint.stamp * 1e6)
+                log.tick_hand[i] = log.latest_hand
+                log.ticks = i + 1
+        return setpoint
 
-        def _on_control_tick(self) -> None:
-            start = clock()
-            stamp_msg = self._trajectory.header.stamp
-            before = (stamp_msg.sec, stamp_msg.nanosec)
-            super()._on_control_tick()
-            end = clock()
-            log = self.bench_log
-            if log is not None and log.recording:
-                i = log.ticks
-                if i < log.capacity:
-                    log.tick_start[i] = start
-                    log.tick_end[i] = end
-                    after = (stamp_msg.sec, stamp_msg.nanosec)
-                    if after != before:
-                        log.tick_stamp[i] = after[0] * 1_000_000_000 + after[1]
-                    log.tick_hand[i] = log.latest_hand
-                    log.ticks = i + 1
-
-    return TimedDmpNode
+    controller.observe_hand = timed_observe
+    controller.tick = timed_tick
 
 
 def _partner_node_class():
@@ -264,19 +260,16 @@ class LiveGraph:
             self.log = _Log(capacity) if timed else None
             params = dmp_node_parameters(rate_hz)
             overrides = [Parameter(k, value=v) for k, v in params.items()]
-            if timed:
-                cls = _timed_dmp_node_class()
-            else:
-                from dmp_handover.nodes.dmp_node import DmpNode
+            from dmp_handover.nodes.dmp_node import DmpNode
 
-                cls = DmpNode
-            self.dmp_node = cls(
+            self.dmp_node = DmpNode(
                 node_name="dmp_node",
                 context=self.context,
                 parameter_overrides=overrides,
                 use_global_arguments=False,
             )
-            self.dmp_node.bench_log = self.log
+            if timed:
+                _time_controller(self.dmp_node.controller, self.log)
             self.nodes.append(self.dmp_node)
             partner_cls = _partner_node_class()
             self.partner = partner_cls(
@@ -314,7 +307,7 @@ class LiveGraph:
         message = ""
         while time.monotonic() < deadline:
             self.spin_for(0.1)
-            ok, message = self.dmp_node.start_motion("bench")
+            ok, message = self.dmp_node.start_motion("bench")  # as dmp/start does
             if ok:
                 return
         raise RuntimeError(f"dmp_node did not start a motion: {message}")
@@ -388,7 +381,7 @@ def latency(graph: LiveGraph) -> dict:
     tick_end = log.tick_end[:n][published]
     arrival_by_stamp = dict(
         zip(
-            partner.arrival_stamp[: partner.arrivals].tolist(),
+            [round(ns / 1000) for ns in partner.arrival_stamp[: partner.arrivals].tolist()],
             partner.arrival[: partner.arrivals].tolist(),
             strict=True,
         )
@@ -400,11 +393,12 @@ def latency(graph: LiveGraph) -> dict:
             strict=True,
         )
     )
+    sent_by_stamp = {round(ns / 1000): t for ns, t in partner.sent.items()}  # us keys
     # first cycle that used each hand: tick_hand is non-decreasing, take the first occurrence
     hands, first = np.unique(tick_hand, return_index=True)
     total, transport_in, wait, cycle, transport_out = [], [], [], [], []
     for hand, k in zip(hands.tolist(), first.tolist(), strict=True):
-        sent = partner.sent.get(hand)
+        sent = sent_by_stamp.get(hand)
         received = arrival_by_stamp.get(int(tick_stamp[k]))
         arrived = hand_arrival.get(hand)
         if sent is None or received is None or arrived is None:
@@ -441,23 +435,21 @@ def live_run(
         return out
 
 
-#: Parts of the control cycle timed by ``direct_cycles(breakdown=True)``: (label, owner
-#: attribute on the node, attribute of that object wrapped). A part the node lacks is skipped.
+#: Parts of the controller's tick timed by ``direct_cycles(breakdown=True)``: (label, a function
+#: of the controller giving the object whose public method is wrapped, the method).
 CYCLE_PARTS = (
-    ("dmp_step", "_integrator", "step"),
-    ("ik_solve", "_kinematics", "solve"),
-    ("envelope_filter", "_envelope", "filter"),
-    ("publish_trajectory", "_trajectory_pub", "publish"),
-    ("publish_cartesian", "_cartesian_pub", "publish"),
-    ("rate_record", "rate", "record"),
+    ("dmp_step", lambda c: c.motion, "sample"),
+    ("ik_solve", lambda c: c.kinematics, "solve"),
+    ("envelope_filter", lambda c: c.envelope, "filter"),
+    ("rate_record", lambda c: c.rate, "record"),
 )
 
 
-def _wrap_parts(node, samples: dict[str, list[int]]) -> None:
-    """Replace each part of :data:`CYCLE_PARTS` on ``node`` by a timed wrapper (instance only)."""
+def _wrap_parts(controller, samples: dict[str, list[int]]) -> None:
+    """Wrap each part of :data:`CYCLE_PARTS` with a clock read (on the instance)."""
     counter = time.perf_counter_ns
-    for label, owner_name, method in CYCLE_PARTS:
-        owner = getattr(node, owner_name, None)
+    for label, owner_of, method in CYCLE_PARTS:
+        owner = owner_of(controller)
         inner = getattr(owner, method, None)
         if inner is None:
             continue
@@ -469,109 +461,81 @@ def _wrap_parts(node, samples: dict[str, list[int]]) -> None:
             _record(counter() - start)
             return result
 
-        try:
-            setattr(owner, method, timed)
-        except AttributeError:  # a C-extension object without __dict__: not timed
-            samples.pop(label, None)
+        setattr(owner, method, timed)
 
 
 def direct_cycles(
     cycles: int,
     rate_hz: float = 500.0,
     jitter_s: float = 0.0,
-    node_class=None,
     seed: int = 0,
     breakdown: bool = False,
 ) -> dict:
-    """dmp_node's control callback called directly on a simulated clock: its cost alone.
+    """dmp_node's controller ticked directly on a float clock: the cycle's cost alone.
 
-    No executor and no other node: the node's clock is set (``use_sim_time``) to the next tick,
-    the hand (100 Hz, the partner's circle) and the joint states (echoing the last setpoint) are
-    handed to its callbacks, and ``_on_control_tick`` is timed. ``jitter_s`` adds Gaussian
-    jitter to each period, as a timer on the wall clock has (the live run's interval p50-p99
-    spread is about 50-300 us on this machine); 0 gives the exact periods of deterministic
-    replay. The publishers are real (serialisation included), nobody subscribes.
+    No ROS at all: the controller is configured as dmp_node configures it (``config/``), the
+    hand (100 Hz, the partner's circle) and the joint states (echoing the last setpoint) are
+    handed to ``observe_hand`` and ``observe_joints``, and ``tick`` is timed. ``jitter_s`` adds
+    Gaussian jitter to each period, as a timer on the wall clock has (the live run's interval
+    p50-p99 spread is about 50-300 us on this machine); 0 gives the exact periods of
+    deterministic replay.
     """
-    import rclpy
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
-    from rclpy.parameter import Parameter
-    from rclpy.time import Time
-    from sensor_msgs.msg import JointState
+    from dmp_handover.control import ControllerConfig, HandoverController, configured_dmp
+    from dmp_handover.kinematics import JOINT_NAMES, LwrKinematics
+    from dmp_handover.nodes.dmp_node import SAFETY_KEYS
+    from dmp_handover.safety import SafetyLimits
 
-    from dmp_handover.kinematics import JOINT_NAMES, READY_POSTURE
+    params = dmp_node_parameters(rate_hz)
+    kinematics = LwrKinematics()
+    names = {f for f in ControllerConfig.__dataclass_fields__}
+    config = {k: v for k, v in params.items() if k in names}
+    offset = config.get("exchange_offset")
+    config["exchange_offset"] = tuple(offset) if offset else None
+    limits = SafetyLimits.from_dict(
+        {k: params[f"safety.{k}"] for k in SAFETY_KEYS if f"safety.{k}" in params}, kinematics
+    )
+    controller = HandoverController(
+        configured_dmp(params), kinematics, ControllerConfig(**config), limits
+    )
+    rng = np.random.default_rng(seed)
+    period_s = 1.0 / rate_hz
+    now = 1000.0
+    q = list(kinematics.ready_posture())
+    per_hand = max(1, round(rate_hz / HAND_RATE_HZ))
 
-    if node_class is None:
-        from dmp_handover.nodes.dmp_node import DmpNode
+    def feed(k: int) -> None:
+        w = 2.0 * math.pi * HAND_FREQUENCY_HZ * k / rate_hz
+        hand = (HAND_CENTRE[0] + HAND_RADIUS_M * math.cos(w),
+                HAND_CENTRE[1] + HAND_RADIUS_M * math.sin(w),
+                HAND_CENTRE[2] + 0.4 * HAND_RADIUS_M * math.sin(2.0 * w))  # fmt: skip
+        controller.observe_hand(hand, now, now)
+        controller.observe_joints(JOINT_NAMES, q, now, now)
 
-        node_class = DmpNode
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    context = Context()
-    rclpy.init(context=context, domain_id=bench_domain_id())
-    node = None
-    try:
-        params = dmp_node_parameters(rate_hz)
-        params["use_sim_time"] = True
-        node = node_class(
-            node_name="dmp_node",
-            context=context,
-            use_global_arguments=False,
-            parameter_overrides=[Parameter(k, value=v) for k, v in params.items()],
-        )
-        clock = node.get_clock()
-        rng = np.random.default_rng(seed)
-        period_ns = round(1e9 / rate_hz)
-        now_ns = 1_000_000_000_000
-        hand = PoseStamped()
-        hand.header.frame_id = str(params.get("base_frame", "lwr_base"))
-        hand.pose.orientation.w = 1.0
-        joints = JointState(name=list(JOINT_NAMES), position=[float(v) for v in READY_POSTURE])
-        per_hand = max(1, round(rate_hz / HAND_RATE_HZ))
-
-        def feed(k: int) -> None:
-            t = k / rate_hz
-            w = 2.0 * math.pi * HAND_FREQUENCY_HZ * t
-            p = hand.pose.position
-            p.x = HAND_CENTRE[0] + HAND_RADIUS_M * math.cos(w)
-            p.y = HAND_CENTRE[1] + HAND_RADIUS_M * math.sin(w)
-            p.z = HAND_CENTRE[2] + 0.4 * HAND_RADIUS_M * math.sin(2.0 * w)
-            hand.header.stamp.sec, hand.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
-            node._on_hand(hand)
-            joints.header.stamp = hand.header.stamp
-            node._on_joint_states(joints)
-
-        clock.set_ros_time_override(Time(nanoseconds=now_ns))
-        feed(0)
-        node._on_control_tick()  # first tick: no dt yet
-        ok, message = node.start_motion("bench")
-        if not ok:
-            raise RuntimeError(f"dmp_node did not start a motion: {message}")
-        parts: dict[str, list[int]] = {}
-        if breakdown:
-            _wrap_parts(node, parts)
-        times = np.empty(cycles, dtype=np.int64)
-        counter = time.perf_counter_ns
-        jitter = rng.normal(0.0, jitter_s * 1e9, cycles) if jitter_s > 0 else np.zeros(cycles)
-        for k in range(cycles):
-            now_ns += max(1, round(period_ns + jitter[k]))
-            clock.set_ros_time_override(Time(nanoseconds=now_ns))
-            if k % per_hand == 0:
-                if node._point.positions:
-                    joints.position = list(node._point.positions)
-                feed(k)
-            start = counter()
-            node._on_control_tick()
-            times[k] = counter() - start
-        state = node.state.value
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    feed(0)
+    ok, message = controller.start(now, "bench")
+    if not ok:
+        raise RuntimeError(f"the controller did not start a motion: {message}")
+    parts: dict[str, list[int]] = {}
+    if breakdown:
+        _wrap_parts(controller, parts)
+    times = np.empty(cycles, dtype=np.int64)
+    counter = time.perf_counter_ns
+    jitter = rng.normal(0.0, jitter_s, cycles) if jitter_s > 0 else np.zeros(cycles)
+    for k in range(cycles):
+        now += max(1e-6, period_s + float(jitter[k]))
+        if k % per_hand == 0:
+            feed(k)
+        start = counter()
+        setpoint = controller.tick(now)
+        times[k] = counter() - start
+        if setpoint is not None:
+            q = setpoint.positions.tolist()
     out = {
         **Stats.of_ns(times, "us").as_dict(),
         "rate_hz": rate_hz,
         "jitter_s": jitter_s,
-        "state_at_end": state,
+        "state_at_end": controller.state.value,
+        "late_cycles": controller.rate.late_cycles,
     }
     if breakdown:
         out["parts_us"] = {label: Stats.of_ns(v, "us").as_dict() for label, v in parts.items()}

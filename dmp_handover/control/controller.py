@@ -93,15 +93,22 @@ MOTION_PARAMETERS = (*DMP_PARAMETERS, "dmp_file", "orientation", "exchange_offse
 #: A cycle whose period exceeds this many nominal periods is counted late (it took the place of
 #: a missed tick); the motion's time is the clock's time either way.
 LATE_PERIODS = 1.5
-#: IK iterations per tick: one leaves a residual that grows with the step (so with the tick's
-#: period), whose changes at irregular ticks would reach the envelope's velocity estimate as
-#: noise; two leave it negligible (its square).
-IK_ITERATIONS = 2
+#: IK iterations per tick: one at a regular rate. One iteration leaves a residual that grows
+#: with the step (so with the tick's period): steady at a regular rate, but at irregular ticks
+#: its changes would reach the envelope's velocity estimate as noise (accelerations near the
+#: limits); two leave it negligible (its square). So for IRREGULAR_HOLD_S after a tick whose
+#: period is off the nominal one by more than IRREGULAR_FRACTION the IK iterates twice (not
+#: switching back and forth, which would itself step the residual).
+IK_ITERATIONS = 1
+IRREGULAR_IK_ITERATIONS = 2
+IRREGULAR_FRACTION = 0.05
+IRREGULAR_HOLD_S = 0.5
 #: A period longer than this many nominal ones is a gap (the loop stalled): the IK catches up
-#: along the DMP's path in steps of at most GAP_STEP_PERIODS nominal periods, as a loop that
-#: had kept running would have (its null-space posture task is a rate, integrated in time).
+#: along the DMP's path in steps of the nominal period, as a loop that had kept running would
+#: have (its null-space posture task is a rate, integrated in time), in MAX_GAP_STEPS steps at
+#: most (0.2 s at 500 Hz; a longer gap is caught up in longer steps).
 GAP_PERIODS = 5.0
-GAP_STEP_PERIODS = 5.0
+MAX_GAP_STEPS = 100
 #: Reached: the setpoint within this distance of the goal (m). A hand closing on an object
 #: takes it from within about a finger's width; 1 cm is also ten times the IK's tolerance.
 REACHED_DISTANCE_M = 0.01
@@ -282,6 +289,7 @@ class HandoverController:
         self._q_command: np.ndarray | None = None
         self._q_ik: np.ndarray | None = None
         self._last_tick_s: float | None = None
+        self._irregular_until = -math.inf  # the IK iterates twice until then
         self._last_stamp_s = 0.0  # stamp of the last setpoint (or of the envelope's reset)
         self._config_offset = self._configured_offset()
         self._motion_offset = self._config_offset  # the offset of the motion under way
@@ -359,6 +367,11 @@ class HandoverController:
     def exchange_offset(self) -> np.ndarray:
         """The offset added to the hand for the next motion's goal, m (``lwr_base``)."""
         return self._config_offset.copy()
+
+    @property
+    def motion(self) -> ClockedMotion | None:
+        """The DMP motion under way (or the last one), None before the first start."""
+        return self._motion
 
     @property
     def motion_start(self) -> np.ndarray:
@@ -660,18 +673,23 @@ class HandoverController:
         two targets (after a gap)."""
         solve, task, limit = self._kinematics.solve, self._orientation_task, self._velocity_limit
         motion = self._motion
-        if dt <= GAP_PERIODS * self._period_s:
+        gap = dt > GAP_PERIODS * self._period_s
+        first = now - dt <= motion.start_s  # the first tick of a motion comes at any time
+        if not (gap or first) and abs(dt - self._period_s) > IRREGULAR_FRACTION * self._period_s:
+            self._irregular_until = now + IRREGULAR_HOLD_S
+        iterations = IRREGULAR_IK_ITERATIONS if now < self._irregular_until else IK_ITERATIONS
+        if not gap:
             x, v, elapsed = motion.sample(now)
-            ik = solve(x, self._q_ik, max_joint_step=limit * dt, iterations=IK_ITERATIONS, **task)
+            ik = solve(x, self._q_ik, max_joint_step=limit * dt, iterations=iterations, **task)
             self._q_ik = ik.q
             return x, v, elapsed, ik.q, None
-        n = math.ceil(dt / (GAP_STEP_PERIODS * self._period_s) - 1e-9)
+        n = min(math.ceil(dt / self._period_s - 1e-9), MAX_GAP_STEPS)
         h = dt / n
         start = now - dt
         solutions = [self._q_ik]
         for i in range(1, n + 1):
             x, v, elapsed = motion.sample(now if i == n else start + i * h)
-            ik = solve(x, solutions[-1], max_joint_step=limit * h, iterations=IK_ITERATIONS,
+            ik = solve(x, solutions[-1], max_joint_step=limit * h, iterations=iterations,
                        **task)  # fmt: skip
             solutions.append(ik.q)
         self._q_ik = solutions[-1]

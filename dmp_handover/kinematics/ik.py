@@ -400,7 +400,9 @@ class TaskPriorityIk:
         if not math.isfinite(q_seed @ q_seed):
             return self._held(q_seed)
         if max_joint_step is not None and self._velocity_limit is not None:
-            self._use_cycle(float((max_joint_step / self._velocity_limit).max()))
+            # the lower tasks are rates over the cycle: each iteration does its share
+            cycle = float((max_joint_step / self._velocity_limit).max())
+            self._use_cycle(cycle / max(1, iterations))
         else:
             self._use_cycle(None)
         q = np.minimum(np.maximum(q_seed, self._lower), self._upper)
