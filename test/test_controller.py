@@ -354,7 +354,7 @@ def test_the_goal_is_the_hand_plus_the_exchange_offset(dmp, kinematics, tmp_path
 
 # ---------------------------------------------------------------------------------- timing
 def _schedules(rng):
-    jitter = np.cumsum(rng.uniform(0.001, 0.0034, 2000))  # 1-3.4 ms: steadily 10 % slow
+    jitter = np.cumsum(rng.uniform(0.0015, 0.003, 2000))  # 1.5-3 ms: steadily 11 % slow
     regular = np.arange(1, 1251) * PERIOD_S
     stalls = regular[~(((regular > 0.3) & (regular < 0.42)) | ((regular > 0.6) & (regular < 0.9)))]
     bursty = np.sort(np.concatenate([regular[::5], regular[::5] + 1e-4]))  # 100 Hz pairs
@@ -385,16 +385,17 @@ def _run_schedule(dmp, kinematics, rate_hz, ticks):
 def test_the_motion_takes_the_clock_time_whatever_the_loop_rate_jitter_or_stalls(
     dmp, kinematics
 ):
-    """The same hand stream, the loop at 100, 250, 500, 1000 Hz, with jitter (periods of 1 to
-    3.4 ms: 10 % slow on average), with stalls (0.12 s and 0.3 s without a tick) and in bursts:
+    """The same hand stream, the loop at 100, 250, 500, 1000 Hz, with jitter (periods of 1.5 to
+    3 ms: 11 % slow on average), with stalls (0.12 s and 0.3 s without a tick) and in bursts:
     at every tick the Cartesian setpoint is the 500 Hz run's at that time within 1 mm and the
     joint setpoints within the angle that moves the tool 1 mm (1 mm / 0.97 m lever); the motion
     is reached at the 500 Hz run's time within one period of the run (or at its first tick
     after it). Every run's setpoints respect the joint limits judged on their stamps.
 
-    A loop that advances the motion by a nominal period per tick fails this: with the jitter
-    its motion runs 10 % slow (at 0.5 s of a 0.3 m reach, about 2 cm behind) and after a
-    stall clamped to 5 periods it is 0.11 s and 0.29 s behind."""
+    A loop that advances the motion by the nominal period per tick when the tick is within 50 %
+    of it, and by at most 5 periods otherwise, fails this: with the jitter every period is
+    within 50 % of 2 ms, so its motion runs 11 % slow (55 ms behind after 0.5 s, centimetres
+    at the reach's 0.3-0.5 m/s), and the stalls leave it 0.11 s and 0.29 s behind."""
     reference, reached_ref = _run_schedule(dmp, kinematics, 500.0, np.arange(1, 1251) * PERIOD_S)
     t_ref = np.array([s.stamp for s in reference.setpoints])
     x_ref = np.array([s.position for s in reference.setpoints])
