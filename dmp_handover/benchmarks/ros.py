@@ -163,7 +163,7 @@ def _partner_node_class():
         def __init__(self, capacity: int, echo_joints: bool, frame: str, **kwargs) -> None:
             super().__init__("bench_partner", **kwargs)
             self.recording = False
-            self.sent: dict[int, int] = {}  # hand stamp -> publish time (perf ns)
+            self.sent: dict[int, int] = {}  # hand stamp (us) -> publish time (perf ns)
             self.arrival = np.zeros(capacity, dtype=np.int64)
             self.arrival_stamp = np.zeros(capacity, dtype=np.int64)
             self.arrivals = 0
@@ -191,8 +191,8 @@ def _partner_node_class():
             self._hand.header.stamp.sec, self._hand.header.stamp.nanosec = divmod(
                 stamp_ns, 1_000_000_000
             )
-            if self.recording:
-                self.sent[stamp_ns] = clock()
+            if self.recording:  # keyed by the stamp in us, as the controller sees it
+                self.sent[round(stamp_ns / 1000)] = clock()
             self._hand_pub.publish(self._hand)
 
         def _publish_joints(self) -> None:
@@ -208,8 +208,8 @@ def _partner_node_class():
             if self.recording and self.arrivals < len(self.arrival):
                 i = self.arrivals
                 self.arrival[i] = arrival
-                self.arrival_stamp[i] = (
-                    msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                self.arrival_stamp[i] = round(  # us, as the setpoint's stamp
+                    (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1000
                 )
                 self.arrivals = i + 1
 
@@ -381,7 +381,7 @@ def latency(graph: LiveGraph) -> dict:
     tick_end = log.tick_end[:n][published]
     arrival_by_stamp = dict(
         zip(
-            [round(ns / 1000) for ns in partner.arrival_stamp[: partner.arrivals].tolist()],
+            partner.arrival_stamp[: partner.arrivals].tolist(),
             partner.arrival[: partner.arrivals].tolist(),
             strict=True,
         )
@@ -393,12 +393,11 @@ def latency(graph: LiveGraph) -> dict:
             strict=True,
         )
     )
-    sent_by_stamp = {round(ns / 1000): t for ns, t in partner.sent.items()}  # us keys
     # first cycle that used each hand: tick_hand is non-decreasing, take the first occurrence
     hands, first = np.unique(tick_hand, return_index=True)
     total, transport_in, wait, cycle, transport_out = [], [], [], [], []
     for hand, k in zip(hands.tolist(), first.tolist(), strict=True):
-        sent = sent_by_stamp.get(hand)
+        sent = partner.sent.get(hand)
         received = arrival_by_stamp.get(int(tick_stamp[k]))
         arrived = hand_arrival.get(hand)
         if sent is None or received is None or arrived is None:
