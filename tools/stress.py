@@ -105,9 +105,14 @@ class SetpointMonitor:
     further away, e.g. a posture held while a driver restarted elsewhere, is a jump). Counted
     in :attr:`jumps`, apart from the limit violations.
 
-    The differences use the nominal period, not the stamps: the envelope advances by exactly one
-    period per setpoint whatever the wall clock does (a late cycle is a slower motion, never a
-    faster one). The slack is :data:`RELATIVE_SLACK` and :data:`ABSOLUTE_SLACK` (rounding).
+    The differences are judged on the setpoints' stamps when :meth:`check` gets them (the
+    envelope takes the time since the previous setpoint: a late cycle moves further in its
+    longer period): :math:`\Delta t_k` is the time since the previous setpoint, the first
+    difference is bounded by :math:`v_{\max} \Delta t_k` and the second divided difference
+    :math:`2 |(q_k - q_{k-1})/\Delta t_k - (q_{k-1} - q_{k-2})/\Delta t_{k-1}| /
+    (\Delta t_k + \Delta t_{k-1})` by :math:`a_{\max}` (both the bounds above at the nominal
+    period). A restart from rest is judged over one nominal period. The slack is
+    :data:`RELATIVE_SLACK` and :data:`ABSOLUTE_SLACK` (rounding).
 
     Parameters
     ----------
@@ -176,6 +181,8 @@ class SetpointMonitor:
         # where a setpoint both continues the stream and starts afresh from a measured posture
         # (the two are within rounding of each other), both, until the next setpoints tell.
         self._histories: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
+        self._last_stamp_ns: int | None = None  # stamp of the previous setpoint
+        self._last_dt: float | None = None  # the period before it (s)
 
     def measured(self, names: Iterable[str], positions: Iterable[float],
                  stamp_ns: int | None = None) -> bool:  # fmt: skip
@@ -202,35 +209,44 @@ class SetpointMonitor:
         if len(self.messages) < self.MAX_MESSAGES:
             self.messages.append(f"setpoint {self.checked}: {kind}: {text}")
 
-    def _continuity(self, q, prev, prev2, tool, prev_tool) -> list[tuple[str, str]]:
+    def _continuity(self, q, prev, prev2, tool, prev_tool, dt1=None, dt2=None
+                    ) -> list[tuple[str, str]]:  # fmt: skip
+        """Problems of q after prev (and prev2), ``dt1`` and ``dt2`` before (default: the
+        nominal period), as the differences they would be at the nominal period."""
         problems = []
-        step = np.abs(q - prev)
+        P = self.period_s
+        dt1 = P if dt1 is None else dt1
+        dt2 = P if dt2 is None else dt2
+        step = np.abs(q - prev) * (P / dt1)
         if np.any(step > self._step):
             j = int(np.argmax(step / self._step))
             problems.append(("joint_speed", f"joint {j} moved {step[j]:.3g} rad in one period "
                              f"(limit {self._step[j]:.3g})"))  # fmt: skip
         if prev2 is not None:
-            second = np.abs(q - 2.0 * prev + prev2)
+            second = np.abs((q - prev) / dt1 - (prev - prev2) / dt2) * (2.0 * P * P / (dt1 + dt2))
             if np.any(second > self._second):
                 j = int(np.argmax(second / self._second))
                 problems.append(("joint_acceleration", f"joint {j} second difference "
                                  f"{second[j]:.3g} rad (limit {self._second[j]:.3g})"))  # fmt: skip
-        moved = float(np.linalg.norm(tool - prev_tool))
+        moved = float(np.linalg.norm(tool - prev_tool)) * (P / dt1)
         if moved > self._tool_step:
             problems.append(("tool_speed", f"tool moved {moved:.3g} m in one period "
                              f"(limit {self._tool_step:.3g})"))  # fmt: skip
         return problems
 
-    def _record_peaks(self, q, prev, prev2, tool, prev_tool) -> None:
-        peak = self.peak
+    def _record_peaks(self, q, prev, prev2, tool, prev_tool, dt1=None, dt2=None) -> None:
+        peak, P = self.peak, self.period_s
+        dt1 = P if dt1 is None else dt1
+        dt2 = P if dt2 is None else dt2
         peak["joint_speed"] = max(peak["joint_speed"], float(np.max(np.abs(q - prev)
-                                  / (self._vmax * self.period_s))))  # fmt: skip
+                                  / (self._vmax * dt1))))  # fmt: skip
         if prev2 is not None:
-            a = np.asarray(self.limits.acceleration) * self.period_s**2
+            a = np.asarray(self.limits.acceleration)
+            second = np.abs((q - prev) / dt1 - (prev - prev2) / dt2) * (2.0 / (dt1 + dt2))
             peak["joint_acceleration"] = max(peak["joint_acceleration"],
-                                             float(np.max(np.abs(q - 2 * prev + prev2) / a)))
+                                             float(np.max(second / a)))
         peak["tool_speed"] = max(peak["tool_speed"], float(np.linalg.norm(tool - prev_tool))
-                                 / (float(self.limits.max_tool_speed) * self.period_s))
+                                 / (float(self.limits.max_tool_speed) * dt1))
 
     def check(self, positions: Iterable[float], velocities: Iterable[float] = (),
               stamp_ns: int | None = None) -> bool:  # fmt: skip
@@ -267,11 +283,17 @@ class SetpointMonitor:
             self._fail("workspace", f"tool at {np.round(tool, 4).tolist()} m")
         continuing = []
         problems: list[tuple[str, str]] = [("stream_start", "no previous setpoint")]
+        dt1 = dt2 = None  # the stamps' periods (None: the nominal one)
+        if stamp_ns is not None and self._last_stamp_ns is not None \
+                and stamp_ns > self._last_stamp_ns:
+            dt1, dt2 = (stamp_ns - self._last_stamp_ns) * 1e-9, self._last_dt
+        if stamp_ns is not None:
+            self._last_stamp_ns, self._last_dt = stamp_ns, dt1
         for prev, prev2, prev_tool in self._histories:
-            found = self._continuity(q, prev, prev2, tool, prev_tool)
+            found = self._continuity(q, prev, prev2, tool, prev_tool, dt1, dt2)
             if not found:
                 if not continuing:
-                    self._record_peaks(q, prev, prev2, tool, prev_tool)
+                    self._record_peaks(q, prev, prev2, tool, prev_tool, dt1, dt2)
                 continuing.append((q, prev, tool))
             elif problems and problems[0][0] == "stream_start":
                 problems = found

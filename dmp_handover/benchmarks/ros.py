@@ -163,7 +163,9 @@ def _partner_node_class():
         def __init__(self, capacity: int, echo_joints: bool, frame: str, **kwargs) -> None:
             super().__init__("bench_partner", **kwargs)
             self.recording = False
-            self.sent: dict[int, int] = {}  # hand stamp (us) -> publish time (perf ns)
+            self.sent: dict[int, int] = {}  # hand stamp (key) -> publish time (perf ns)
+            # a stamp (ns) as the key the controller's wrappers log: its seconds, in us
+            self.stamp_key = lambda ns: round(ns / 1000)
             self.arrival = np.zeros(capacity, dtype=np.int64)
             self.arrival_stamp = np.zeros(capacity, dtype=np.int64)
             self.arrivals = 0
@@ -192,7 +194,7 @@ def _partner_node_class():
                 stamp_ns, 1_000_000_000
             )
             if self.recording:  # keyed by the stamp in us, as the controller sees it
-                self.sent[round(stamp_ns / 1000)] = clock()
+                self.sent[self.stamp_key(stamp_ns)] = clock()
             self._hand_pub.publish(self._hand)
 
         def _publish_joints(self) -> None:
@@ -208,8 +210,8 @@ def _partner_node_class():
             if self.recording and self.arrivals < len(self.arrival):
                 i = self.arrivals
                 self.arrival[i] = arrival
-                self.arrival_stamp[i] = round(  # us, as the setpoint's stamp
-                    (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1000
+                self.arrival_stamp[i] = self.stamp_key(
+                    msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
                 )
                 self.arrivals = i + 1
 
@@ -278,6 +280,8 @@ class LiveGraph:
                 str(params.get("base_frame", "lwr_base")),
                 context=self.context,
             )
+            node = self.dmp_node
+            self.partner.stamp_key = lambda ns: round(node.controller_seconds(ns) * 1e6)
             self.nodes.append(self.partner)
             if driver == "lwr_driver":
                 from dmp_handover.nodes.lwr_driver import LwrDriver

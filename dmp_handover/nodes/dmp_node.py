@@ -221,11 +221,6 @@ SERVICES = {"dmp/start": "std_srvs/srv/Trigger", "dmp/reset": "std_srvs/srv/Trig
 
 
 
-def _stamp_s(stamp) -> float | None:
-    """A header stamp in seconds; None for an unset (zero) stamp."""
-    return stamp.sec + stamp.nanosec * 1e-9 if (stamp.sec or stamp.nanosec) else None
-
-
 class DmpNode(Node):
     """The DMP control loop: hand → DMP → IK → safety envelope → joint setpoints."""
 
@@ -262,7 +257,10 @@ class DmpNode(Node):
         )  # fmt: skip
         self._period_s = self._controller.period_s
         self._throttled = ThrottledLog(self.get_logger(), WARNING_PERIOD_S)
-        self._warned: dict[str, float] = {}
+        # The controller's times: seconds since a whole second of the node clock (the first
+        # time seen), so that a period is exact to the ns (a wall-clock time in seconds since
+        # 1970 has a resolution of 0.24 us, 1e-4 of a 2 ms period)
+        self._epoch_ns: int | None = None
         self._frame = str(self._params["base_frame"])
         self._path: deque[Point] = deque(maxlen=PATH_MARKER_POINTS)
         self._plan: list[Point] = []
@@ -366,8 +364,22 @@ class DmpNode(Node):
         return self._kinematics
 
     # ------------------------------------------------------------------ inputs
+    def controller_seconds(self, ns: int) -> float:
+        """A node-clock time in ns as the controller's seconds (since the node's epoch)."""
+        if self._epoch_ns is None:
+            if ns <= 0:
+                return ns * 1e-9
+            self._epoch_ns = ns - ns % 1_000_000_000
+        return (ns - self._epoch_ns) * 1e-9
+
+    def _stamp_s(self, stamp) -> float | None:
+        """A header stamp as the controller's seconds; None for an unset (zero) stamp."""
+        if not (stamp.sec or stamp.nanosec):
+            return None
+        return self.controller_seconds(stamp.sec * 1_000_000_000 + stamp.nanosec)
+
     def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.controller_seconds(self.get_clock().now().nanoseconds)
 
     def _on_hand(self, msg: PoseStamped) -> None:
         if msg.header.frame_id != self._frame:
@@ -375,12 +387,13 @@ class DmpNode(Node):
                 f"human/hand in frame '{msg.header.frame_id}', expected '{self._frame}': dropped")
             return
         p = msg.pose.position
-        self._controller.observe_hand((p.x, p.y, p.z), _stamp_s(msg.header.stamp), self._now_s())
+        self._controller.observe_hand((p.x, p.y, p.z), self._stamp_s(msg.header.stamp),
+                                      self._now_s())  # fmt: skip
         self._log_events()
 
     def _on_joint_states(self, msg: JointState) -> None:
         self._controller.observe_joints(
-            msg.name, msg.position, _stamp_s(msg.header.stamp), self._now_s()
+            msg.name, msg.position, self._stamp_s(msg.header.stamp), self._now_s()
         )
         self._log_events()
 
@@ -434,7 +447,7 @@ class DmpNode(Node):
     # ------------------------------------------------------------------ control loop
     def _on_control_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
-        setpoint = self._controller.tick(now_ns * 1e-9)
+        setpoint = self._controller.tick(self.controller_seconds(now_ns))
         self._log_events()
         if setpoint is not None:
             self._publish(setpoint, now_ns)
