@@ -111,7 +111,8 @@ class SetpointMonitor:
     difference is bounded by :math:`v_{\max} \Delta t_k` and the second divided difference
     :math:`2 |(q_k - q_{k-1})/\Delta t_k - (q_{k-1} - q_{k-2})/\Delta t_{k-1}| /
     (\Delta t_k + \Delta t_{k-1})` by :math:`a_{\max}` (both the bounds above at the nominal
-    period). A restart from rest is judged over one nominal period. The slack is
+    period). From rest (a setpoint published with zero velocity) the next is judged over one
+    nominal period at most, as the envelope steps it. The slack is
     :data:`RELATIVE_SLACK` and :data:`ABSOLUTE_SLACK` (rounding).
 
     Parameters
@@ -183,6 +184,7 @@ class SetpointMonitor:
         self._histories: list[tuple[np.ndarray, np.ndarray | None, np.ndarray]] = []
         self._last_stamp_ns: int | None = None  # stamp of the previous setpoint
         self._last_dt: float | None = None  # the period before it (s)
+        self._last_at_rest = False  # the previous setpoint's published velocity was zero
 
     def measured(self, names: Iterable[str], positions: Iterable[float],
                  stamp_ns: int | None = None) -> bool:  # fmt: skip
@@ -287,8 +289,11 @@ class SetpointMonitor:
         if stamp_ns is not None and self._last_stamp_ns is not None \
                 and stamp_ns > self._last_stamp_ns:
             dt1, dt2 = (stamp_ns - self._last_stamp_ns) * 1e-9, self._last_dt
+            if self._last_at_rest:  # from rest: one nominal period at most (no motion in a gap)
+                dt1 = min(dt1, self.period_s)
         if stamp_ns is not None:
             self._last_stamp_ns, self._last_dt = stamp_ns, dt1
+        self._last_at_rest = dq.size == 7 and not np.any(dq)
         for prev, prev2, prev_tool in self._histories:
             found = self._continuity(q, prev, prev2, tool, prev_tool, dt1, dt2)
             if not found:

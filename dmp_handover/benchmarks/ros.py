@@ -280,8 +280,8 @@ class LiveGraph:
                 str(params.get("base_frame", "lwr_base")),
                 context=self.context,
             )
-            node = self.dmp_node
-            self.partner.stamp_key = lambda ns: round(node.controller_seconds(ns) * 1e6)
+            seconds = self.dmp_node.controller_seconds
+            self.partner.stamp_key = lambda ns: round(seconds(ns) * 1e6)
             self.nodes.append(self.partner)
             if driver == "lwr_driver":
                 from dmp_handover.nodes.lwr_driver import LwrDriver
