@@ -155,13 +155,17 @@ class ClockedMotion:
         t_after = self._k * h
         if elapsed >= t_after - 1e-12 or self._k == 0:
             return self._after[0], self._after[1], elapsed
-        # cubic Hermite between t_{k-1} and t_k, s in [0, 1)
+        # cubic Hermite between t_{k-1} and t_k, s in [0, 1) (plain floats: a few us)
         (x0, v0), (x1, v1) = self._before, self._after
         s = (elapsed - (t_after - h)) / h
         s2, s3 = s * s, s * s * s
-        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-        position = h00 * x0 + (h10 * h) * v0 + h01 * x1 + (h11 * h) * v1
+        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, -2 * s3 + 3 * s2, \
+            (s3 - s2) * h
         d00, d10 = (6 * s2 - 6 * s) / h, 3 * s2 - 4 * s + 1
-        d01, d11 = (-6 * s2 + 6 * s) / h, 3 * s2 - 2 * s
-        velocity = d00 * x0 + d10 * v0 + d01 * x1 + d11 * v1
+        d01, d11 = -d00, 3 * s2 - 2 * s
+        a, b, c, d = x0.tolist(), v0.tolist(), x1.tolist(), v1.tolist()
+        position = np.array([h00 * p + h10 * u + h01 * q + h11 * w
+                             for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
+        velocity = np.array([d00 * p + d10 * u + d01 * q + d11 * w
+                             for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
         return position, velocity, elapsed
