@@ -177,9 +177,7 @@ def test_every_info_field_and_custom_datum_of_the_bundled_bags_is_documented():
 
 # ------------------------------------------------------------------ self-contained references
 #: Files still being rewritten elsewhere that keep such references for now (to be emptied).
-REFERENCES_ALLOWED = frozenset({
-    "dmp_handover/nodes/dmp_node.py", "test/test_dmp_node.py", "dmp_handover/benchmarks/ros.py",
-})
+REFERENCES_ALLOWED: frozenset[str] = frozenset()
 #: A file outside the repository, or a tracker's issue number ("issue 7", "issues 7 and 8").
 OUTSIDE_REFERENCE = re.compile(r"CONTRACTS(\.md)?|\bissues? #?\d+", re.IGNORECASE)
 #: This file names what it looks for (its own examples are checked below instead).
