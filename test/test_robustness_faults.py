@@ -86,7 +86,7 @@ def test_driver_fault_mid_motion_holds_then_continues_from_the_measured_posture(
     g = sim()
     send = _hand(HAND)
     g.run(0.02, send)
-    assert g.start()[0]
+    assert g.dmp_start()[0]
     g.run(0.25, send)
     velocity = g.setpoint_velocities[-1]
     assert np.max(np.abs(velocity)) > 0.3  # rad/s: the arm is moving
@@ -160,7 +160,7 @@ def test_skeleton_lost_mid_motion_decelerates_holds_and_resumes(sim):
         states.append((len(g.setpoints), g.dmp_node.state))
 
     g.run(0.2, moving_skeleton)
-    assert g.start()[0]
+    assert g.dmp_start()[0]
     g.run(0.5, moving_skeleton)
     assert g.dmp_node.state is State.RUNNING
     count, rebases = len(g.setpoints), g.monitor.rebases
@@ -202,7 +202,7 @@ def test_clock_jumping_back_resets_the_nodes_instead_of_integrating_a_negative_d
             g.send_skeleton(HAND)
 
     g.run(0.2, skeleton)
-    assert g.start()[0]
+    assert g.dmp_start()[0]
     g.run(0.3, skeleton)
     last_setpoint = g.setpoints[-1][1]
     count, before_ns = len(g.setpoints), g.now_ns
@@ -214,7 +214,7 @@ def test_clock_jumping_back_resets_the_nodes_instead_of_integrating_a_negative_d
     # The driver did not integrate backwards: it came to rest on the last setpoint it got.
     np.testing.assert_allclose(g.measured_q, last_setpoint, atol=1e-9)
     assert g.adapter.published_count > 0
-    ok, message = g.start()
+    ok, message = g.dmp_start()
     assert ok, message
     g.run(1.5, skeleton)
     assert np.linalg.norm(g.tool - HAND) < REACHED_M + 0.002

@@ -62,7 +62,7 @@ def _motion(g, extra=None, steps: int = MOTION_STEPS, hand=HAND) -> np.ndarray:
         g.send_hand(hand)
 
     g.run(0.02, before)
-    ok, message = g.start()
+    ok, message = g.dmp_start()
     assert ok, message
     g.step(steps, before)
     return g.setpoints_since(0)
@@ -143,7 +143,7 @@ def test_stamps_out_of_order_or_far_in_the_future_leave_the_goal_velocity_bounde
 
     with _graph() as g:
         g.run(0.02, moving)
-        assert g.start()[0]
+        assert g.dmp_start()[0]
         g.run(1.2, moving)
         assert g.dmp_node.state in (State.RUNNING, State.REACHED)  # the motion goes on
         assert max(estimates) <= speed * (1.0 + 1e-9)
@@ -221,11 +221,11 @@ def test_stale_joint_states_refuse_a_start_and_stop_the_motion_saying_so(capfd):
         g.run(0.02, lambda g: g.send_hand(HAND))
         g.mute_joint_feedback(True)
         g.run(0.3, lambda g: g.send_hand(HAND))
-        ok, message = g.start()
+        ok, message = g.dmp_start()
         assert not ok and "joint_states" in message
         g.mute_joint_feedback(False)
         g.run(0.02, lambda g: g.send_hand(HAND))
-        assert g.start()[0]
+        assert g.dmp_start()[0]
         g.run(0.2, lambda g: g.send_hand(HAND))
         g.mute_joint_feedback(True)
         capfd.readouterr()

@@ -325,17 +325,13 @@ def _commands(namespace: str, workdir: Path, niceness: int) -> dict[str, list[st
 def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
              progress: bool = False) -> SoakReport:  # fmt: skip
     """Run the soak for ``seconds`` (after start-up) and return the report."""
-    import rclpy
     from geometry_msgs.msg import PoseStamped
-    from rclpy.context import Context
     from rclpy.event_handler import SubscriptionEventCallbacks
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from std_srvs.srv import Trigger
     from trajectory_msgs.msg import JointTrajectory
 
     from dmp_handover.orchestration import ProcessGraph
+    from dmp_handover.testing.harness import ProcessHarness, stamp_ns
 
     stress = _load_stress()
     report = SoakReport(seconds=seconds)
@@ -353,12 +349,10 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
         workdir = Path(tmp)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         report.niceness = NICENESS if _can_renice() else 0
-        graph = ProcessGraph(_commands(namespace, workdir, report.niceness), workdir, env)
-        context = Context()
-        rclpy.init(context=context)
-        node = Node("soak", namespace=namespace, context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        harness = ProcessHarness(
+            ProcessGraph(_commands(namespace, workdir, report.niceness), workdir, env), namespace
+        )
+        graph, node = harness.processes, harness.probe
         # The callbacks only store (a starved checker that checked as it went fell more than
         # its queues' 20 s behind and lost setpoints in transport, which then looked like
         # jumps); every setpoint is checked after the run, in stamp order, once the joint
@@ -378,12 +372,12 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                 setpoint_values.extend(point.positions)
                 setpoint_values.extend(point.velocities if len(point.velocities) else
                                        [math.nan] * 7)  # fmt: skip
-            setpoint_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            setpoint_stamps.append(stamp_ns(msg.header.stamp))
 
         def on_joint_state(msg: JointState) -> None:
             if list(msg.name) == joint_names and len(msg.position) == 7:
                 state_values.extend(msg.position)
-                state_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                state_stamps.append(stamp_ns(msg.header.stamp))
 
         def on_lost(info) -> None:  # rclpy QoSMessageLostInfo
             lost[0] = int(info.total_count)
@@ -399,9 +393,9 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
 
             k = 0
             for i in state_order:
-                stamp_ns = state_stamps[i]
-                monitor.measured(joint_names, states[i], stamp_ns)
-                while k < len(point_order) and setpoint_stamps[point_order[k]] <= stamp_ns:
+                state_ns = state_stamps[i]
+                monitor.measured(joint_names, states[i], state_ns)
+                while k < len(point_order) and setpoint_stamps[point_order[k]] <= state_ns:
                     check(point_order[k])
                     k += 1
             for j in point_order[k:]:
@@ -409,12 +403,12 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
 
         try:
             # deep queues: a starved checker falls behind (by up to 20 s) but misses nothing
-            node.create_subscription(
-                JointTrajectory, "lwr/joint_trajectory", on_setpoint, 10_000,
+            harness.subscribe(
+                "lwr/joint_trajectory", JointTrajectory, on_setpoint, 10_000,
                 event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost),
             )  # fmt: skip
-            node.create_subscription(JointState, "joint_states", on_joint_state, 10_000)
-            hand_pub = node.create_publisher(PoseStamped, "human/hand", 10)
+            harness.subscribe("joint_states", JointState, on_joint_state, 10_000)
+            hand_pub = harness.publisher("human/hand", PoseStamped, 10)
             started = time.monotonic()
 
             def publish_hand() -> None:
@@ -427,23 +421,17 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                 hand_pub.publish(msg)
 
             node.create_timer(1.0 / HAND_RATE_HZ, publish_hand)
-            client = node.create_client(Trigger, "dmp/start")
             deadline = time.monotonic() + start_timeout_s
-            while not client.service_is_ready() or hand_pub.get_subscription_count() == 0 or \
-                    not state_stamps:
-                if time.monotonic() > deadline or not all(graph.running().values()):
-                    raise RuntimeError(f"the nodes did not start (logs in {workdir})")
-                executor.spin_once(timeout_sec=0.05)
+            client = harness.trigger_client("dmp/start")
+            harness.start(lambda: client.service_is_ready() and bool(state_stamps)
+                          and hand_pub.get_subscription_count() > 0, start_timeout_s)
             while True:  # until dmp_node too has the hand and the joint states
-                future = client.call_async(Trigger.Request())
-                executor.spin_until_future_complete(future, timeout_sec=10.0)
-                if future.done() and future.result().success:
+                ok, message = harness.call_trigger("dmp/start", 10.0)
+                if ok:
                     break
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"dmp/start refused: {future.result()}")
-                end = time.monotonic() + 0.2
-                while time.monotonic() < end:
-                    executor.spin_once(timeout_sec=0.01)
+                    raise RuntimeError(f"dmp/start refused: {message}")
+                harness.spin_for(0.2)
             pid = graph.processes["dmp_node"].pid
             cpu_start = {n: _cpu_s(p.pid) for n, p in graph.processes.items()}
             soak_start = time.monotonic()
@@ -458,8 +446,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                 if gap_s >= MACHINE_GAP_S and cpu_s - last_cpu_s < 0.2 * gap_s:
                     report.harness_gaps_ns.append((last_wall_ns, wall_ns))
                 last_wall_ns, last_cpu_s = wall_ns, cpu_s
-                if not all(graph.running().values()):
-                    raise RuntimeError(f"a node process ended (logs in {workdir})")
+                harness.check_running()
                 if now >= next_sample:
                     rss = _rss_mb(pid)
                     if rss is not None:
@@ -470,7 +457,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                     print(f"  {now - soak_start:.0f} s: {len(setpoint_stamps)} setpoints, "
                           f"{len(state_stamps)} joint states (checked at the end)",
                           flush=True)  # fmt: skip
-                executor.spin_once(timeout_sec=0.01)
+                harness.spin_once(0.01)
             report.end_ns = time.time_ns()
             elapsed = time.monotonic() - soak_start
             for name, process in graph.processes.items():
@@ -478,19 +465,13 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                 if used is not None and before is not None:
                     report.cpu_fraction[name] = (used - before) / elapsed
         finally:
-            report.exit_codes = graph.shutdown()
+            report.exit_codes = harness.stop_processes()
             # what the nodes sent before they ended, still queued here, is checked too
-            received, quiet_until = len(setpoint_stamps), time.monotonic() + 0.3
-            while time.monotonic() < quiet_until:
-                executor.spin_once(timeout_sec=0.05)
-                if len(setpoint_stamps) > received:
-                    received, quiet_until = len(setpoint_stamps), time.monotonic() + 0.3
+            harness.drain(lambda: len(setpoint_stamps))
             check_all()
             report.lost_in_transport = lost[0]
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.shutdown(context=context)
-            logs = {name: path.read_text() for name, path in graph.logs.items()}
+            harness.shutdown()
+            logs = harness.logs()
     report.monitor = monitor.summary()
     report.stamps_ns = np.array(setpoint_stamps, dtype=np.int64)
     report.tracebacks = sum(text.count("Traceback") for text in logs.values())

@@ -29,7 +29,8 @@ Only loopback traffic: the graph's context discovers no other participant.
 
 The module also provides what the robustness, fault and soak tests reuse:
 :class:`SetpointMonitor` (the one place where a "violation" is defined) and :class:`SimGraph`
-(the graph in one process on a test-driven clock).
+(the graph in one process on a test-driven clock, a
+:class:`~dmp_handover.testing.harness.SimHarness`).
 """
 
 from __future__ import annotations
@@ -49,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from dmp_handover.testing.harness import PERIOD_NS, START_NS, SimHarness
+
 
 def isolate_process() -> None:
     """Before rclpy is imported: loopback discovery only, a domain of this process's own."""
@@ -59,10 +62,6 @@ def isolate_process() -> None:
 
 isolate_process()
 
-#: Control period of dmp_node at its default rate (500 Hz), ns: one simulated step.
-PERIOD_NS = 2_000_000
-#: Simulated time at which a SimGraph starts (far from 0: a jump back stays positive).
-START_NS = 1_000 * 1_000_000_000
 #: Kinect-like skeleton rate (Azure Kinect body tracking: 30 Hz), in steps of 2 ms.
 SKELETON_EVERY_STEPS = 17
 #: Relative and absolute slack of the limit checks. The envelope meets its limits exactly (its
@@ -400,15 +399,15 @@ class _Muted:
         pass
 
 
-class SimGraph:
-    """The graph in one process, one executor, on a ``/clock`` advanced by :meth:`step`.
+class SimGraph(SimHarness):
+    """The graph in one process, one executor, on a ``/clock`` advanced by :meth:`step`: a
+    :class:`~dmp_handover.testing.harness.SimHarness` with the inputs and faults the tests and
+    the stress script use.
 
-    Built by :func:`dmp_handover.orchestration.build_graph` from ``config/graph.yaml`` (the same
-    parameters as ``dmp-handover demo``), isolated from other processes. A probe node publishes
-    ``/clock``, ``human/hand``, ``joint_states`` and ``body_tracking_data`` (what a test or the
-    stress script sends), and feeds every ``lwr/joint_trajectory`` setpoint and valid
-    ``joint_states`` message to :attr:`monitor`. Exceptions raised by callbacks are collected in
-    :attr:`exceptions` (and re-raised with ``raise_exceptions``).
+    Its probe publishes ``human/hand``, ``joint_states`` and ``body_tracking_data`` (what a
+    test or the stress script sends), and feeds every ``lwr/joint_trajectory`` setpoint and
+    valid ``joint_states`` message to :attr:`monitor`. Exceptions raised by callbacks are
+    collected in :attr:`exceptions` (and re-raised with ``raise_exceptions``).
 
     Parameters
     ----------
@@ -426,50 +425,32 @@ class SimGraph:
         overrides: Mapping[str, Mapping[str, Any]] | None = None,
         raise_exceptions: bool = True,
     ) -> None:
-        from geometry_msgs.msg import PoseStamped
-        from rclpy.node import Node
         from rclpy.qos import qos_profile_sensor_data
-        from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
-        from std_srvs.srv import Trigger
         from trajectory_msgs.msg import JointTrajectory
         from visualization_msgs.msg import MarkerArray
 
         from dmp_handover.kinematics import LwrKinematics
-        from dmp_handover.orchestration import build_graph, load_graph_config
 
-        self.cfg = load_graph_config()
-        self.overrides = {k: dict(v) for k, v in (overrides or {}).items()}
-        self.raise_exceptions = raise_exceptions
-        self.exceptions: list[tuple[str, str]] = []
-        self.graph = build_graph(self.cfg, overrides=self.overrides, nodes=list(nodes),
-                                 isolated=True)  # fmt: skip
-        self.context = self.graph.context
-        self.executor = self.graph.executor
-        self.kinematics = LwrKinematics()
-        self.monitor = make_monitor(self.kinematics)
-        self.now_ns = START_NS
-        self.steps = 0
-        self.setpoints: list[tuple[int, np.ndarray]] = []  # (stamp ns, joint positions)
-        self.setpoint_velocities: list[np.ndarray] = []  # their published joint velocities
-        self.keep_setpoints = True
-        self.measured_q: np.ndarray | None = None
-        self._muted_publisher = None
-
-        probe = Node("stress_probe", context=self.context, start_parameter_services=False)
-        self.probe = probe
-        self.clock_pub = probe.create_publisher(Clock, "/clock", 10)
-        self.hand_pub = probe.create_publisher(PoseStamped, "human/hand", 100)
-        self.joint_pub = probe.create_publisher(JointState, "joint_states", 100)
-        self.skeleton_pub = probe.create_publisher(MarkerArray, "body_tracking_data",
-                                                   qos_profile_sensor_data)  # fmt: skip
-        probe.create_subscription(JointTrajectory, "lwr/joint_trajectory", self._on_setpoint, 1000)
-        probe.create_subscription(JointState, "joint_states", self._on_joint_state, 1000)
-        self.start_client = probe.create_client(Trigger, "dmp/start")
-        self.reset_client = probe.create_client(Trigger, "dmp/reset")
-        self.graph.add_node(probe)
-        self._wait_for_connections()
-        self.step()  # the nodes' first cycle only starts their time base
+        super().__init__(nodes=nodes, overrides=overrides, raise_exceptions=raise_exceptions,
+                         period_ns=PERIOD_NS, start_ns=START_NS)  # fmt: skip
+        try:
+            self.kinematics = LwrKinematics()
+            self.monitor = make_monitor(self.kinematics)
+            self.setpoints: list[tuple[int, np.ndarray]] = []  # (stamp ns, joint positions)
+            self.setpoint_velocities: list[np.ndarray] = []  # their published joint velocities
+            self.keep_setpoints = True
+            self.measured_q: np.ndarray | None = None
+            self._muted_publisher = None
+            self.publisher("body_tracking_data", MarkerArray, qos_profile_sensor_data)
+            self.subscribe("lwr/joint_trajectory", JointTrajectory, self._on_setpoint)
+            self.subscribe("joint_states", JointState, self._on_joint_state)
+            self.start_client = self.trigger_client("dmp/start")
+            self.reset_client = self.trigger_client("dmp/reset")
+            self.start(self._clients())
+        except BaseException:
+            self.shutdown()
+            raise
 
     # -- plumbing --------------------------------------------------------------------------------
     @property
@@ -484,55 +465,12 @@ class SimGraph:
     def adapter(self):
         return self.graph.nodes.get("skeleton_adapter")
 
-    def _wait_for_connections(self, timeout_s: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        clients = [self.start_client, self.reset_client] if self.dmp_node else []
-        while True:
-            expected: dict[str, int] = {}
-            for node in self.graph.nodes.values():
-                for sub in node.subscriptions:
-                    expected[sub.topic_name] = expected.get(sub.topic_name, 0) + 1
-            publishers = [p for n in self.graph.nodes.values() for p in n.publishers
-                          if p.topic_name in expected and not isinstance(p, _Muted)]  # fmt: skip
-            if all(p.get_subscription_count() >= expected[p.topic_name] for p in publishers) and \
-                    all(c.service_is_ready() for c in clients):
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError("the graph's nodes did not discover each other in time")
-            self.spin_once(0.01)
-
-    def spin_once(self, timeout_s: float = 0.0) -> bool:
-        """Run at most one ready callback; True if one ran."""
-        from rclpy.executors import TimeoutException
-
-        try:
-            handler, _entity, node = self.executor.wait_for_ready_callbacks(timeout_sec=timeout_s)
-        except TimeoutException:
-            return False
-        handler()
-        error = handler.exception()
-        if error is not None:
-            name = node.get_name() if node is not None else "?"
-            self.exceptions.append((name, f"{type(error).__name__}: {error}"))
-            if self.raise_exceptions:
-                raise error
-        return True
-
-    def spin_until_idle(self, max_callbacks: int = 100_000) -> int:
-        """Run callbacks until a batch finds none ready (every message published is handled)."""
-        from dmp_handover.orchestration import executor_batch, run_until_idle
-
-        return run_until_idle(lambda: executor_batch(self.spin_once), max_callbacks)
+    def _clients(self) -> list[Any]:
+        return [self.start_client, self.reset_client] if self.dmp_node else []
 
     def close(self) -> None:
         """Destroy the nodes and shut the context down (idempotent)."""
-        self.graph.shutdown()
-
-    def __enter__(self) -> SimGraph:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        self.shutdown()
 
     # -- observation -----------------------------------------------------------------------------
     def _on_setpoint(self, msg: Any) -> None:
@@ -563,40 +501,7 @@ class SimGraph:
         """Joint setpoints received after the first ``count``, (n, 7)."""
         return np.array([q for _, q in self.setpoints[count:]]).reshape(-1, 7)
 
-    # -- time ------------------------------------------------------------------------------------
-    def step(self, n: int = 1, before: Callable[[SimGraph], None] | None = None) -> None:
-        """Advance ``/clock`` by one control period ``n`` times, running every callback.
-
-        ``before(self)`` is called before each step (to publish inputs stamped ``now_ns``).
-        """
-        from rosgraph_msgs.msg import Clock
-
-        for _ in range(n):
-            if before is not None:
-                before(self)
-            # One wait handles the inputs and /clock together; the timers the clock makes due
-            # are only ready in the next wait, so every control cycle sees this step's inputs.
-            self.now_ns += PERIOD_NS
-            clock = Clock()
-            clock.clock.sec, clock.clock.nanosec = divmod(self.now_ns, 1_000_000_000)
-            self.clock_pub.publish(clock)
-            self.spin_until_idle()
-            self.steps += 1
-
-    def run(self, seconds: float, before: Callable[[SimGraph], None] | None = None) -> None:
-        """:meth:`step` for ``seconds`` of simulated time."""
-        self.step(round(seconds * 1e9 / PERIOD_NS), before)
-
-    def jump_clock(self, seconds: float) -> None:
-        """Move the clock by ``seconds`` (negative: back, as a looping bag does) and step once."""
-        self.now_ns += round(seconds * 1e9)
-        self.step()
-
     # -- inputs ----------------------------------------------------------------------------------
-    def _stamp(self, header: Any, stamp_ns: int | None) -> None:
-        stamp_ns = self.now_ns if stamp_ns is None else int(stamp_ns)
-        header.stamp.sec, header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-
     def send_hand(self, position: Iterable[float], frame: str = "lwr_base",
                   stamp_ns: int | None = None) -> None:  # fmt: skip
         """Publish ``human/hand`` (stamped now unless ``stamp_ns``)."""
@@ -604,11 +509,11 @@ class SimGraph:
 
         msg = PoseStamped()
         msg.header.frame_id = frame
-        self._stamp(msg.header, stamp_ns)
+        self.stamp(msg.header, stamp_ns)
         x, y, z = (float(v) for v in position)
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
         msg.pose.orientation.w = 1.0
-        self.hand_pub.publish(msg)
+        self.publish("human/hand", msg, 100)
 
     def send_joint_state(self, names: Iterable[str], positions: Iterable[float],
                          stamp_ns: int | None = None) -> None:  # fmt: skip
@@ -616,10 +521,10 @@ class SimGraph:
         from sensor_msgs.msg import JointState
 
         msg = JointState()
-        self._stamp(msg.header, stamp_ns)
+        self.stamp(msg.header, stamp_ns)
         msg.name = list(names)
         msg.position = [float(v) for v in positions]
-        self.joint_pub.publish(msg)
+        self.publish("joint_states", msg, 100)
 
     def send_skeleton(self, hand_in_base: Iterable[float], frame: str = "depth_camera_link",
                       corrupt: bool = False, stamp_ns: int | None = None) -> None:  # fmt: skip
@@ -635,7 +540,7 @@ class SimGraph:
                              (HAND_RIGHT, hand)):  # fmt: skip
             m = Marker()
             m.header.frame_id = frame
-            self._stamp(m.header, stamp_ns)
+            self.stamp(m.header, stamp_ns)
             m.id = marker_id(1, joint)
             m.type = Marker.SPHERE
             m.action = Marker.ADD
@@ -644,36 +549,20 @@ class SimGraph:
                 m.pose.position.y = math.nan
             m.pose.orientation.w = 1.0
             msg.markers.append(m)
-        self.skeleton_pub.publish(msg)
+        self.publish("body_tracking_data", msg)
 
     # -- services and faults ---------------------------------------------------------------------
-    def call(self, client: Any, timeout_s: float = 10.0) -> tuple[bool, str]:
-        """Call a Trigger service (the clock does not move meanwhile)."""
-        from std_srvs.srv import Trigger
-
-        future = client.call_async(Trigger.Request())
-        deadline = time.monotonic() + timeout_s
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"{client.srv_name} did not answer within {timeout_s} s")
-            self.spin_once(0.01)
-        self.spin_until_idle()
-        response = future.result()
-        return bool(response.success), str(response.message)
-
-    def start(self) -> tuple[bool, str]:
+    def dmp_start(self) -> tuple[bool, str]:
         """``dmp/start``."""
-        return self.call(self.start_client)
+        return self.call_trigger(self.start_client)
 
-    def reset(self) -> tuple[bool, str]:
+    def dmp_reset(self) -> tuple[bool, str]:
         """``dmp/reset``."""
-        return self.call(self.reset_client)
+        return self.call_trigger(self.reset_client)
 
     def stop_driver(self) -> None:
         """The driver process dies: its node is destroyed (no more joint_states)."""
-        node = self.graph.nodes.pop("lwr_driver")
-        self.executor.remove_node(node)
-        node.destroy_node()
+        self.destroy_node("lwr_driver")
         self._muted_publisher = None
 
     def start_driver(self, posture: Iterable[float] | None = None) -> None:
@@ -688,10 +577,9 @@ class SimGraph:
             overrides["initial_posture"] = [float(v) for v in posture]
         params = node_parameters("lwr_driver", self.cfg["nodes"]["lwr_driver"],
                                  self.cfg["use_sim_time"], overrides)  # fmt: skip
-        node = LwrDriver(node_name="lwr_driver", context=self.context, use_global_arguments=False,
+        self.create_node(LwrDriver, node_name="lwr_driver", use_global_arguments=False,
                          parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
-        self.graph.add_node(node)
-        self._wait_for_connections()
+        self.wait_for_connections(self._clients())
 
     def restart_driver(self, down_s: float, posture: Iterable[float] | None = None,
                        before: Callable[[SimGraph], None] | None = None) -> None:  # fmt: skip
@@ -703,11 +591,7 @@ class SimGraph:
     def freeze_driver(self, frozen: bool = True) -> None:
         """Stop (or resume) running the driver's callbacks, as SIGSTOP / SIGCONT would: when
         it runs again it integrates the time that passed and publishes."""
-        driver = self.driver
-        if frozen:
-            self.executor.remove_node(driver)
-        else:
-            self.executor.add_node(driver)
+        self.pause_node("lwr_driver", frozen)
 
     def mute_joint_feedback(self, muted: bool = True) -> None:
         """Lose (or restore) the driver's ``joint_states`` while it keeps running."""
@@ -1024,10 +908,10 @@ class _Chaos:
     def _requests(self) -> None:
         g, rng, requests = self.g, self.rng, self.report.requests
         if self._due("dmp_start"):
-            ok, _ = g.start()
+            ok, _ = g.dmp_start()
             requests["dmp/start " + ("accepted" if ok else "refused")] += 1
         if self._due("dmp_reset"):
-            g.reset()
+            g.dmp_reset()
             requests["dmp/reset"] += 1
         if self._due("parameter"):
             from rclpy.parameter import Parameter
