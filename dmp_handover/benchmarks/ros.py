@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dmp_handover.benchmarks.timing import Stats, rss_mb
+from dmp_handover.testing.harness import EXECUTORS
 
 #: Rates of the partner's publications (Hz).
 HAND_RATE_HZ = 100.0
@@ -51,29 +52,6 @@ HAND_RADIUS_M = 0.05
 HAND_FREQUENCY_HZ = 0.5
 #: A cycle is late when its interval exceeds this many nominal periods.
 LATE_FACTOR = 1.5
-EXECUTORS = ("single_threaded", "events")
-
-
-def events_executor(context):
-    """rclpy's EventsExecutor on ``context``.
-
-    Its constructor calls ``faulthandler.enable()``, which needs a real file behind
-    ``sys.stderr``: under a captured stderr (pytest) that raises ``UnsupportedOperation``, so
-    the process's original stderr is lent to it for the call.
-    """
-    import sys
-
-    from rclpy.experimental import EventsExecutor
-
-    captured = sys.stderr
-    try:
-        captured.fileno()
-    except (AttributeError, OSError, ValueError):
-        sys.stderr = sys.__stderr__
-    try:
-        return EventsExecutor(context=context)
-    finally:
-        sys.stderr = captured
 
 
 def bench_domain_id() -> int:
@@ -254,9 +232,15 @@ class LiveGraph:
             raise ValueError(f"driver must be echo or lwr_driver, got {driver!r}")
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.rate_hz = float(rate_hz)
+        from dmp_handover.orchestration import Graph
+        from dmp_handover.testing.harness import in_process_executor
+
         self.context = Context()
         rclpy.init(context=self.context, domain_id=bench_domain_id())
         self.nodes = []
+        self.graph = Graph(self.context, in_process_executor(self.context, executor), {},
+                           owns_context=True)  # fmt: skip
+        self.executor = self.graph.executor
         try:
             capacity = int(rate_hz * seconds * 1.3) + 2000
             self.log = _Log(capacity) if timed else None
@@ -287,14 +271,8 @@ class LiveGraph:
                 from dmp_handover.nodes.lwr_driver import LwrDriver
 
                 self.nodes.append(LwrDriver(context=self.context, use_global_arguments=False))
-            if executor == "events":
-                self.executor = events_executor(self.context)
-            else:
-                from rclpy.executors import SingleThreadedExecutor
-
-                self.executor = SingleThreadedExecutor(context=self.context)
             for node in self.nodes:
-                self.executor.add_node(node)
+                self.graph.add_node(node)
         except BaseException:
             self.close()
             raise
@@ -327,17 +305,8 @@ class LiveGraph:
         self.partner.recording = False
 
     def close(self) -> None:
-        import rclpy
-
-        executor = getattr(self, "executor", None)
-        for node in reversed(self.nodes):
-            if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
-        self.nodes = []
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        """Destroy the nodes and the executor, shut the context down (idempotent)."""
+        self.graph.shutdown()
 
     def __enter__(self) -> LiveGraph:
         return self
