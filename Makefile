@@ -48,6 +48,7 @@ bags: $(STAMP)
 
 dmp-default: $(STAMP)
 	$(BIN)/dmp-handover learn bags/handover_00 --out dmp_handover/data/dmp_default.yaml
+	$(BIN)/dmp-handover learn bags/kth/P1_S1_handover_2 --out dmp_handover/data/dmp_kth.yaml
 
 # benchmark peers (movement_primitives, pydmps) and profilers: not runtime dependencies
 BENCH_STAMP := $(VENV)/.installed-bench

@@ -95,7 +95,9 @@ def recording_parameters(
             "camera_orientation": [float(v) for v in setup.camera_in_base.quaternion],
         }
     if "dmp_node" in by_executable:
-        calibration[by_executable["dmp_node"]] = {"auto_start": True}
+        calibration[by_executable["dmp_node"]] = {
+            "auto_start": True, **({"dmp_file": str(setup.dmp_file)} if setup.dmp_file else {}),
+        }
     if "lwr_driver" in by_executable:
         calibration[by_executable["lwr_driver"]] = {
             "initial_posture": [float(v) for v in setup.initial_posture]

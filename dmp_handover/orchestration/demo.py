@@ -25,6 +25,9 @@ from dmp_handover.orchestration.results import (
     read_robot_run,
 )
 
+#: The DMP shipped for real recordings: learned from the bundled real demonstration
+#: (``make dmp-default``: ``dmp-handover learn bags/kth/P1_S1_handover_2``).
+REAL_DMP_FILE = "dmp_kth.yaml"
 
 @dataclass
 class DemoSetup:
@@ -42,6 +45,10 @@ class DemoSetup:
     exchange_time_s: float
     first_ns: int  # log time of the bag's first message (the recording clock's zero)
     has_skeleton: bool
+    #: the DMP dmp_node runs: for a real recording (``/experiment/info`` ``real``) the shipped
+    #: ``dmp_kth.yaml`` (learned from the real demonstration, with its exchange offset); else
+    #: None, dmp_node's default (``dmp_default.yaml``, learned from the synthetic one)
+    dmp_file: Path | None = None
 
 
 def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoSetup:
@@ -66,6 +73,7 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
     from dmp_handover.kinematics import LwrKinematics
     from dmp_handover.perception import detect_onset
     from dmp_handover.recordings import load_recording
+    from dmp_handover.resources import data_file
     from dmp_handover.transforms import Transform
 
     demo_config = dict(demo_config or {})
@@ -106,6 +114,7 @@ def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoS
         exchange_time_s=float(exchange),
         first_ns=int(rec.start_time_ns),  # the recording clock's zero, as bag_replay's
         has_skeleton=rec.skeleton is not None,
+        dmp_file=data_file(REAL_DMP_FILE) if (rec.info or {}).get("real") else None,
     )
 
 
@@ -136,7 +145,8 @@ def _demo_overrides(setup: DemoSetup, out_dir: Path, demo_cfg: Mapping[str, Any]
             "camera_position": [float(v) for v in setup.camera_in_base.translation],
             "camera_orientation": [float(v) for v in setup.camera_in_base.quaternion],
         },
-        "dmp_node": {"auto_start": demo_cfg.get("start", "receiver_onset") == "auto"},
+        "dmp_node": {"auto_start": demo_cfg.get("start", "receiver_onset") == "auto",
+                     **({"dmp_file": str(setup.dmp_file)} if setup.dmp_file else {})},
         "lwr_driver": {DRIVER_INITIAL_POSTURE: [float(v) for v in setup.initial_posture]},
         "robot_recorder": {"output": str(out_dir / "robot")},
     }

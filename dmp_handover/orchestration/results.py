@@ -80,6 +80,7 @@ def read_robot_run(path: Path, first_ns: int, joint_names: tuple[str, ...]) -> R
 
 def demo_metrics(setup: DemoSetup, run: RobotRun, dmp, label: str) -> tuple[dict, Any]:
     """docs/metrics.md for the robot's tool path, in ``lwr_base`` like ``evaluate``."""
+    from dmp_handover.control import exchange_offset_of
     from dmp_handover.experiment import metrics
     from dmp_handover.experiment.evaluate import load_trial, run_trial
 
@@ -91,21 +92,27 @@ def demo_metrics(setup: DemoSetup, run: RobotRun, dmp, label: str) -> tuple[dict
     t, tool = run.t_tool[window], run.tool[window]
     if t.size < 2:
         raise RuntimeError("the robot's motion ended before the exchange time")
-    ttg = metrics.time_to_goal(t, tool, trial.t_giver, trial.giver, t_start=motion_start)
+    # the goal dmp_node ran to: the giver's hand plus the DMP's exchange offset (docs/dmp.md)
+    offset = exchange_offset_of(dmp)
+    goal = trial.giver + offset
+    ttg = metrics.time_to_goal(t, tool, trial.t_giver, goal, t_start=motion_start)
     row: dict[str, Any] = {
         "bag": str(setup.bag),
         "formulation": label,
         "rmse_m": metrics.rmse(t, tool, trial.t_receiver, trial.receiver),
-        "final_error_m": metrics.final_error(run.t_tool, run.tool, trial.t_giver, trial.giver,
+        "final_error_m": metrics.final_error(run.t_tool, run.tool, trial.t_giver, goal,
                                              setup.exchange_time_s),
+        "final_error_to_partner_m": metrics.final_error(
+            run.t_tool, run.tool, trial.t_receiver, trial.receiver, setup.exchange_time_s),
         "reversal_m": metrics.reversal(tool),
         "time_to_goal_s": ttg,
         "peak_speed_mps": metrics.peak_speed(t, tool),
         "motion_start_s": motion_start,
         "receiver_onset_s": setup.receiver_onset_s,
         "exchange_time_s": setup.exchange_time_s,
+        "exchange_offset_m": [float(v) for v in offset],
     }
-    reference = run_trial(dmp, trial, label)
+    reference = run_trial(dmp, trial, label, goal_offset=offset)
     row["rmse_vs_evaluate_m"] = metrics.rmse(t, tool, reference.t, reference.position)
     demo_source = (dmp.metadata or {}).get("source") if hasattr(dmp, "metadata") else None
     return {"demo": str(demo_source or ""), "results": [row]}, reference
@@ -118,7 +125,9 @@ def format_demo_metrics(result: DemoResult) -> str:
     lines = [
         f"demo: {row['bag']} ({row['formulation']}, start: {row['start']})",
         f"  RMSE to the recorded receiver   {row['rmse_m'] * 100:7.2f} cm",
-        f"  final error at the exchange     {row['final_error_m'] * 100:7.2f} cm",
+        f"  final error at the exchange     {row['final_error_m'] * 100:7.2f} cm (to the goal: "
+        "the giver's hand + the exchange offset)",
+        f"  ... to the receiver's hand      {row['final_error_to_partner_m'] * 100:7.2f} cm",
         f"  reversal                        {row['reversal_m'] * 100:7.2f} cm",
         "  time to goal                    "
         + (f"{ttg:7.2f} s" if ttg is not None else "  never"),

@@ -846,8 +846,25 @@ def bundled_real_recordings() -> tuple[Path, list[Path]]:
 
 
 def default_demo_bag() -> Path:
-    """The recording ``dmp-handover demo`` replays by default: the real demonstration."""
-    return bundled_real_recordings()[0]
+    """The recording ``dmp-handover demo`` replays by default: the first real raw handover
+    (120 Hz, grip forces) of another pair of people than the real demonstration's. The shipped
+    ``dmp_kth.yaml`` is learned from that demonstration, so the demo is out of sample."""
+    from dmp_handover.resources import bags_dir
+
+    directory = bags_dir() / REAL_BAGS
+    index = read_bag_index(directory)
+    entries = {entry["name"]: entry for entry in index["sequences"]}
+    demo_pair = entries[index["demonstration"]].get("pair")
+    candidates = [entry for entry in index["sequences"] if entry.get("role") != "demonstration"]
+    for wanted in (
+        lambda e: e.get("pair") != demo_pair and e.get("kind") == "raw",
+        lambda e: e.get("pair") != demo_pair,
+        lambda e: True,
+    ):
+        chosen = [entry for entry in candidates if wanted(entry)]
+        if chosen:
+            return directory / chosen[0]["path"]
+    raise RecordingError(f"{directory}: no real recording besides the demonstration")
 
 
 def bundled_recordings(directory: str | Path | None = None) -> tuple[Path, list[Path]]:
