@@ -74,7 +74,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 PERIOD_S = 0.002  # dmp_node's default rate, 500 Hz
-LATE_PERIODS = 5.0  # dmp_node.MAX_LATE_PERIODS: beyond it the node clamps its dt
+LATE_PERIODS = 5.0  # this report's late cycle (dmp_node counts its own at control.LATE_PERIODS)
 HAND_RATE_HZ = 100.0
 #: The moving goal: a figure-eight (lwr_base, m) through the handover region, 8 s per loop
 #: (peak hand speed 2 pi 0.2 / 8 ~ 0.16 m/s along y).
