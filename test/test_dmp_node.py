@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
@@ -20,13 +21,18 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from dmp_handover.control import ControllerConfig, HandoverController
 from dmp_handover.dmp import DMP
 from dmp_handover.kinematics import LwrKinematics
-from dmp_handover.nodes.dmp_node import DmpNode, State
+from dmp_handover.control import REACHED_DISTANCE_M
+from dmp_handover.nodes.dmp_node import STATE_QOS, DmpNode, State
+from dmp_handover.nodes.forward_command_controller_mock import ForwardCommandControllerMock
+from dmp_handover.nodes.joint_trajectory_controller_mock import JointTrajectoryControllerMock
+from dmp_handover.nodes.lwr_driver import LwrDriver
 from dmp_handover.safety import SafetyLimits
 
 pytestmark = pytest.mark.ros
@@ -61,14 +67,19 @@ def dmp_file(tmp_path_factory) -> str:
 class Rig:
     """dmp_node plus a test publisher and a perfect driver, on stepped simulated time."""
 
-    def __init__(self, dmp_file: str, kinematics: LwrKinematics, **parameters) -> None:
+    def __init__(self, dmp_file: str, kinematics: LwrKinematics, arm=None, **parameters) -> None:
+        """``arm(context)``: a node that follows the commands and publishes joint_states
+        (None: the rig's perfect driver, the setpoint's positions as the measured state)."""
         self.context = Context()
         rclpy.init(context=self.context)
         overrides = [Parameter("use_sim_time", value=True), Parameter("dmp_file", value=dmp_file)]
         overrides += [Parameter(k, value=v) for k, v in parameters.items()]
         self.node = DmpNode(context=self.context, parameter_overrides=overrides)
+        self.arm = None if arm is None else arm(self.context)
         self.k = kinematics
         self.peer = Node("dmp_node_test_peer", context=self.context)
+        self.states: list[tuple[str, dict]] = []
+        self.peer.create_subscription(DiagnosticArray, "dmp/state", self._on_state, STATE_QOS)
         self.clock_pub = self.peer.create_publisher(Clock, "/clock", 10)
         self.hand_pub = self.peer.create_publisher(PoseStamped, "human/hand", 10)
         self.joint_pub = self.peer.create_publisher(JointState, "joint_states", 10)
@@ -85,9 +96,11 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
+        if self.arm is not None:
+            self.executor.add_node(self.arm)
         self.now_ns = T0_NS
         self.q = kinematics.ready_posture()
-        self.publish_joints = True
+        self.publish_joints = self.arm is None
         self._wait_for_connections()
         self.step()  # the first control cycle only starts the node's time base
 
@@ -97,6 +110,11 @@ class Rig:
         self.setpoints.append((stamp, np.array(msg.points[0].positions)))
         self.q = self.setpoints[-1][1]
 
+    def _on_state(self, msg: DiagnosticArray) -> None:
+        (status,) = msg.status
+        assert status.name == "dmp_node: state"
+        self.states.append((status.message, {v.key: v.value for v in status.values}))
+
     def _on_cartesian(self, msg: PoseStamped) -> None:
         p = msg.pose.position
         self.cartesian.append(np.array([p.x, p.y, p.z]))
@@ -104,7 +122,8 @@ class Rig:
     def _wait_for_connections(self) -> None:
         pubs = [self.clock_pub, self.hand_pub, self.joint_pub]
         for _ in range(500):
-            if all(p.get_subscription_count() > 0 for p in pubs) and \
+            # the node published its first state (idle) before the peer subscribed: latched
+            if all(p.get_subscription_count() > 0 for p in pubs) and self.states and \
                     self.start_client.service_is_ready() and self.reset_client.service_is_ready():
                 return
             self.executor.spin_once(timeout_sec=0.01)
@@ -167,6 +186,8 @@ class Rig:
         self.executor.shutdown()
         self.node.destroy_node()
         self.peer.destroy_node()
+        if self.arm is not None:
+            self.arm.destroy_node()
         rclpy.shutdown(context=self.context)
 
 
@@ -174,8 +195,8 @@ class Rig:
 def make_rig(dmp_file, kinematics):
     rigs = []
 
-    def make(**parameters) -> Rig:
-        rig = Rig(dmp_file, kinematics, **parameters)
+    def make(arm=None, **parameters) -> Rig:
+        rig = Rig(dmp_file, kinematics, arm, **parameters)
         rigs.append(rig)
         return rig
 
@@ -360,3 +381,143 @@ def test_dmp_gains_change_between_motions_only(make_rig):
     assert not missing.successful
     assert rig.node.dmp.K == pytest.approx(300.0)  # nothing refused was applied
     assert rig.call(rig.start_client).success  # and the new DMP runs
+
+
+def _step_until_reached(rig: Rig, max_steps: int = 2000) -> None:
+    for _ in range(max_steps):
+        if rig.node.state is State.REACHED:
+            return
+        rig.step(START_HAND)
+    raise AssertionError(f"not reached: {rig.node.state.value} ({rig.node.controller.state_reason})")
+
+
+def test_state_topic_reports_each_change_latched_and_reached_accepts_gains(make_rig):
+    """dmp/state: idle at start, running on dmp/start, reached once the DMP has reached the
+    hand, idle on reset; a subscriber that joins late gets the last one (transient local); once
+    reached, a gain change is accepted (between motions)."""
+    rig = make_rig(auto_start=False)
+    rig.step(START_HAND, n=3)
+    assert [m for m, _ in rig.states] == ["idle"]
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND)
+    assert rig.states[-1] == ("running", {"reason": "dmp/start",
+                                          "goal": rig.states[-1][1]["goal"]})
+    _step_until_reached(rig)
+    rig.step(START_HAND)
+    state, values = rig.states[-1]
+    assert state == "reached" and "reached the goal" in values["reason"]
+    assert [m for m, _ in rig.states] == ["idle", "running", "reached"]  # once per change
+
+    late: list[str] = []
+    rig.peer.create_subscription(DiagnosticArray, "dmp/state",
+                                 lambda msg: late.append(msg.status[0].message), STATE_QOS)
+    rig.step(START_HAND, n=5)
+    assert late == ["reached"]  # the last state, though published before it joined
+
+    result = rig.node.set_parameters([Parameter("K", value=300.0)])[0]
+    assert result.successful, result.reason
+    assert rig.node.dmp.K == pytest.approx(300.0)
+    assert rig.call(rig.reset_client).success
+    rig.step(START_HAND)
+    assert rig.states[-1][0] == "idle" and late[-1] == "idle"
+
+
+def test_diagnostics_report_rate_inputs_envelope_and_state(make_rig):
+    rig = make_rig(auto_start=False, hardware_id="lwr_test_arm")
+    rig.step(START_HAND, n=3)
+    assert rig.call(rig.start_client).success
+    rig.node.diagnostics.collect()  # the window before the motion
+    rig.node._cycles.report()
+    rig.step(START_HAND, n=100)
+    statuses = {s.name: s for s in rig.node.diagnostics.collect().status}
+    assert set(statuses) == {"dmp_node: control loop", "dmp_node: inputs",
+                             "dmp_node: safety envelope", "dmp_node: state"}
+    assert all(s.hardware_id == "lwr_test_arm" for s in statuses.values())
+    values = {k: {v.key: v.value for v in s.values} for k, s in statuses.items()}
+    loop = values["dmp_node: control loop"]
+    # 100 ticks one period apart on the simulated clock: every cycle ran, none late
+    assert float(loop["rate_held"]) == pytest.approx(1.0, abs=1e-9)
+    assert loop["late_cycles_window"] == "0"
+    assert statuses["dmp_node: inputs"].level == bytes([0])
+    # the rig publishes both inputs every step, one period before the tick
+    assert float(values["dmp_node: inputs"]["hand_age_s"]) == pytest.approx(PERIOD_S)
+    assert statuses["dmp_node: state"].message == "running"
+
+    rig.publish_joints = False
+    rig.step(START_HAND, n=200)  # 0.4 s without joint_states (timeout 0.2 s): holding
+    statuses = {s.name: s for s in rig.node.diagnostics.collect().status}
+    assert statuses["dmp_node: state"].message == "holding"
+    assert statuses["dmp_node: state"].level == bytes([1])
+    assert statuses["dmp_node: inputs"].level == bytes([1])
+    assert "joint_states" in statuses["dmp_node: inputs"].message
+
+
+LBR_NAMES = [f"lbr_A{i}" for i in range(1, 8)]
+
+
+def _lwr_driver(context):
+    return LwrDriver(context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+
+
+def _trajectory_mock(allow_velocity: bool):
+    def make(context):
+        return JointTrajectoryControllerMock(context=context, parameter_overrides=[
+            Parameter("use_sim_time", value=True), Parameter("joints", value=LBR_NAMES),
+            Parameter("allow_nonzero_velocity_at_trajectory_end", value=allow_velocity),
+        ])  # fmt: skip
+    return make
+
+
+def _forward_mock(context):
+    return ForwardCommandControllerMock(context=context, parameter_overrides=[
+        Parameter("use_sim_time", value=True), Parameter("joints", value=LBR_NAMES)])
+
+
+OUTPUT_CASES = {
+    "lwr": (_lwr_driver, {}),
+    "jtc_positions_zero_stamp": (
+        _trajectory_mock(False),
+        {"output": "joint_trajectory_controller", "joint_names": LBR_NAMES},
+    ),
+    "jtc_velocities_setpoint_stamp": (
+        _trajectory_mock(True),
+        {"output": "joint_trajectory_controller", "joint_names": LBR_NAMES,
+         "allow_nonzero_velocity_at_trajectory_end": True, "trajectory_stamp": "setpoint"},
+    ),
+    "forward_command": (
+        _forward_mock, {"output": "forward_command_controller", "joint_names": LBR_NAMES},
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OUTPUT_CASES))
+def test_each_output_drives_its_controller_to_the_hand(make_rig, case):
+    """dmp_node drives the mock LWR and each ros2_control mock to the hand: every command
+    accepted, none refused, and the arm (its own joint_states, in its own joint names) ends
+    within the controller's reach criterion of the goal.
+
+    Tolerance: "reached" means the DMP's setpoint within REACHED_DISTANCE_M of the goal at under
+    REACHED_SPEED_MPS; the DMP goes on converging, the IK solves the position exactly (no
+    orientation task) and the simulated joints (10 Hz bandwidth, time constant 16 ms) settle
+    within 0.5 s, so the arm's tool is within REACHED_DISTANCE_M of the goal."""
+    arm, parameters = OUTPUT_CASES[case]
+    rig = make_rig(arm=arm, auto_start=False, **parameters)
+    kind = Float64MultiArray if rig.node.command_topic.endswith("commands") else JointTrajectory
+    received = []
+    rig.peer.create_subscription(kind, rig.node.command_topic, received.append, 1000)
+    rig.step(START_HAND, n=5)
+    response = rig.call(rig.start_client)
+    assert response.success, response.message
+    _step_until_reached(rig)
+    rig.step(START_HAND, n=250)
+    counts = rig.arm if case == "lwr" else rig.arm.controller
+    accepted = counts.accepted_commands if case == "lwr" else counts.accepted
+    rejected = counts.rejected_commands if case == "lwr" else counts.rejected
+    assert rejected == 0
+    assert accepted == len(received) > 500
+    if kind is JointTrajectory:
+        assert list(received[-1].joint_names) == (
+            LBR_NAMES if "joint_names" in parameters else list(rig.k.joint_names))
+    q = rig.arm.dynamics.q
+    tool = rig.node.kinematics.forward(q)[:3, 3]
+    assert np.linalg.norm(tool - rig.node.controller.goal) <= REACHED_DISTANCE_M

@@ -374,6 +374,16 @@ class HandoverController:
         return self._motion
 
     @property
+    def goal_received_s(self) -> float | None:
+        """When the last goal was taken (its arrival, controller seconds; None: none yet)."""
+        return self._goal_received_s
+
+    @property
+    def joints_received_s(self) -> float | None:
+        """When the last joint state taken was measured (controller seconds; None: none)."""
+        return self._joints_received_s
+
+    @property
     def motion_start(self) -> np.ndarray:
         """Start point of the current (or last) motion, m."""
         return self._motion_x0.copy()

@@ -13,6 +13,20 @@ setpoint is meant for (the tick's time on the node clock), the point holds the j
 positions, velocities and accelerations of the envelope's trajectory at that time, and its
 ``time_from_start`` is the nominal period, for which a driver may follow that state (until the
 next setpoint is due), as the mock ``lwr_driver`` does.
+
+``output`` chooses where the setpoints go: ``lwr`` (``lwr/joint_trajectory`` as above, for the
+mock LWR), ``joint_trajectory_controller`` (ros2_control: the same one-point
+``JointTrajectory`` on ``command_topic``; positions only unless the controller allows a last
+point that still moves, a zero stamp unless ``trajectory_stamp`` is ``setpoint``) or
+``forward_command_controller`` (``std_msgs/Float64MultiArray`` of the positions on
+``command_topic``). ``joint_names`` are the robot's names of the LWR's joints in the model's
+order; the command carries them and ``joint_states`` is read through them. See
+``docs/ros2_control.md``.
+
+``dmp/state`` (latched: transient local, depth 1) reports every change of the controller's
+state (idle, running, reached, holding) with its reason, and ``/diagnostics`` (every second of
+wall time) the control rate held, late cycles, the freshness of the inputs, the setpoints the
+envelope limited and the state, as ``dmp_node: <task>`` statuses.
 """
 
 from __future__ import annotations
@@ -22,11 +36,14 @@ from dataclasses import fields
 
 import numpy as np
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -49,7 +66,14 @@ from dmp_handover.control import (
 )
 from dmp_handover.dmp import DMP
 from dmp_handover.dmp.formulations import FORMULATIONS as _FORMULATIONS
-from dmp_handover.kinematics import LwrKinematics
+from dmp_handover.kinematics import JOINT_NAMES, LwrKinematics
+from dmp_handover.nodes._diagnostics import (
+    OK,
+    WARN,
+    CycleWindow,
+    DiagnosticsReporter,
+    diagnostic_status,
+)
 from dmp_handover.nodes._runtime import (
     ParameterSpec,
     ThrottledLog,
@@ -82,6 +106,27 @@ PLAN_MARKER_SAMPLES = 60
 #: The hand must move this far before the ``plan`` marker is recomputed (m).
 PLAN_REFRESH_M = 0.005
 _DEFAULTS = ControllerConfig()
+#: Where the setpoints go: the mock LWR, or a ros2_control controller (docs/ros2_control.md).
+OUTPUTS = ("lwr", "joint_trajectory_controller", "forward_command_controller")
+#: ``command_topic`` by ``output`` when it is left empty.
+DEFAULT_COMMAND_TOPICS = {
+    "lwr": "lwr/joint_trajectory",
+    "joint_trajectory_controller": "joint_trajectory_controller/joint_trajectory",
+    "forward_command_controller": "forward_position_controller/commands",
+}
+#: ``header.stamp`` of a streamed JointTrajectory: zero (the controller's now) or the setpoint's.
+TRAJECTORY_STAMPS = ("zero", "setpoint")
+#: Default ``hardware_id`` of the /diagnostics statuses: the arm the node commands.
+HARDWARE_ID = "kuka_lwr4plus"
+#: Period of /diagnostics, s (wall clock, as diagnostic_updater).
+DIAGNOSTICS_PERIOD_S = 1.0
+#: /diagnostics: the control rate held below this fraction of rate_hz is a warning.
+RATE_HELD_WARN = 0.95
+#: The latched ``dmp/state`` topic: the last state for late joiners, as robot_description.
+STATE_QOS = QoSProfile(
+    depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)  # fmt: skip
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec(
@@ -175,6 +220,46 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "marker_rate_hz", 10.0, "rate of the RViz markers on dmp/markers (Hz)", 0.1, 100.0,
         read_only=True,
     ),
+    ParameterSpec(
+        "output", "lwr",
+        "where the joint setpoints go: lwr = lwr/joint_trajectory (the mock lwr_driver), "
+        "joint_trajectory_controller = a ros2_control JointTrajectoryController "
+        "(trajectory_msgs/JointTrajectory, one point per cycle), forward_command_controller = "
+        "a ros2_control position forward_command_controller (std_msgs/Float64MultiArray); see "
+        "docs/ros2_control.md",
+        choices=OUTPUTS, read_only=True,
+    ),
+    ParameterSpec(
+        "command_topic", "",
+        "topic of the setpoints; empty: lwr/joint_trajectory, "
+        "joint_trajectory_controller/joint_trajectory or forward_position_controller/commands "
+        "by output", read_only=True,
+    ),
+    ParameterSpec(
+        "joint_names", list(JOINT_NAMES),
+        "the robot's names of the LWR's 7 joints in the order A1, A2, E1, A3, A4, A5, A6 (e.g. "
+        "lbr_A1 ... lbr_A7): the names of the command, and how joint_states is read",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "allow_nonzero_velocity_at_trajectory_end", False,
+        "output joint_trajectory_controller: the controller has this parameter true, so each "
+        "point carries the setpoint's velocities and accelerations (cubic/quintic "
+        "interpolation); false: positions only (linear), which the default controller accepts",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "trajectory_stamp", "zero",
+        "output joint_trajectory_controller: header.stamp of each message; zero = start at the "
+        "controller's next update (any clock offset), setpoint = the tick's time on the node "
+        "clock (the controller's clock must be the same; a message later than one period "
+        "is refused as ending in the past)",
+        choices=TRAJECTORY_STAMPS, read_only=True,
+    ),
+    ParameterSpec(
+        "hardware_id", HARDWARE_ID, "hardware_id of this node's /diagnostics statuses",
+        read_only=True,
+    ),
 )  # fmt: skip
 
 
@@ -215,6 +300,8 @@ PUBLISHES = {
     "lwr/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
     "dmp/cartesian_setpoint": "geometry_msgs/msg/PoseStamped",
     "dmp/markers": "visualization_msgs/msg/MarkerArray",
+    "dmp/state": "diagnostic_msgs/msg/DiagnosticArray",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 SERVICES = {"dmp/start": "std_srvs/srv/Trigger", "dmp/reset": "std_srvs/srv/Trigger"}
 
@@ -267,16 +354,49 @@ class DmpNode(Node):
         self._plan_goal: np.ndarray | None = None
         self._setpoint_position = (0.0, 0.0, 0.0)
 
-        self._trajectory = JointTrajectory(joint_names=list(self._kinematics.joint_names))
+        self._output = str(self._params["output"])
+        self._joint_names = self._check_joint_names(self._params["joint_names"])
+        # joint_states in the robot's names read as the model's (None: the same names)
+        model_names = tuple(self._kinematics.joint_names)
+        self._to_model_names = (
+            None if self._joint_names == model_names
+            else dict(zip(self._joint_names, model_names, strict=True))
+        )  # fmt: skip
+        self._trajectory_velocities = self._output == "lwr" or bool(
+            self._params["allow_nonzero_velocity_at_trajectory_end"]
+        )
+        self._zero_stamp = self._output == "joint_trajectory_controller" and (
+            self._params["trajectory_stamp"] == "zero"
+        )
+        self._trajectory = JointTrajectory(joint_names=list(self._joint_names))
         self._trajectory.header.frame_id = self._frame
         self._point = JointTrajectoryPoint(
             time_from_start=Duration(sec=0, nanosec=round(self._period_s * 1e9))
         )
         self._trajectory.points = [self._point]
+        self._commands = Float64MultiArray()
         self._cartesian = PoseStamped()
         self._cartesian.header.frame_id = self._frame
 
-        self._trajectory_pub = self.create_publisher(JointTrajectory, "lwr/joint_trajectory", 10)
+        self.command_topic = str(self._params["command_topic"]) or DEFAULT_COMMAND_TOPICS[
+            self._output
+        ]
+        if self._output == "forward_command_controller":
+            self._command_pub = self.create_publisher(Float64MultiArray, self.command_topic, 10)
+        else:
+            self._command_pub = self.create_publisher(JointTrajectory, self.command_topic, 10)
+        self._state_pub = self.create_publisher(DiagnosticArray, "dmp/state", STATE_QOS)
+        self._published_state: tuple[State, str] | None = None
+        self._publish_state()
+        self._cycles = CycleWindow(self._period_s)
+        self._limits_hit_reported = 0
+        self.diagnostics = DiagnosticsReporter(
+            self, str(self._params["hardware_id"]), DIAGNOSTICS_PERIOD_S
+        )
+        self.diagnostics.add_task("control loop", self._diagnose_loop)
+        self.diagnostics.add_task("inputs", self._diagnose_inputs)
+        self.diagnostics.add_task("safety envelope", self._diagnose_envelope)
+        self.diagnostics.add_task("state", self._diagnose_state)
         self._cartesian_pub = self.create_publisher(PoseStamped, "dmp/cartesian_setpoint", 10)
         self._marker_pub = self.create_publisher(MarkerArray, "dmp/markers", 1)
         self.create_subscription(PoseStamped, "human/hand", self._on_hand, 10)
@@ -290,7 +410,8 @@ class DmpNode(Node):
         self.get_logger().info(
             f"DMP from {dmp_file} ({formulation_label(dmp)}, tau {dmp.tau:.2f} s); control at "
             f"{self._params['rate_hz']:g} Hz, auto_start "
-            f"{'on' if self._params['auto_start'] else 'off'}"
+            f"{'on' if self._params['auto_start'] else 'off'}; output {self._output} on "
+            f"{self._command_pub.topic_name}"
         )
 
     # ------------------------------------------------------------------ configuration
@@ -305,11 +426,23 @@ class DmpNode(Node):
 
     @staticmethod
     def _check_choices(values: dict) -> None:
-        for name, choices in (("formulation", FORMULATIONS), ("orientation", ORIENTATIONS)):
+        for name, choices in (("formulation", FORMULATIONS), ("orientation", ORIENTATIONS),
+                              ("output", OUTPUTS), ("trajectory_stamp", TRAJECTORY_STAMPS)):
             if values[name] not in choices:
                 raise ValueError(
                     f"{name}: expected one of {', '.join(choices)}, got {values[name]!r}"
                 )
+
+    def _check_joint_names(self, names) -> tuple[str, ...]:
+        """``joint_names``: 7 distinct non-empty names (ValueError naming the parameter)."""
+        names = tuple(str(n) for n in names)
+        expected = len(self._kinematics.joint_names)
+        if len(names) != expected or len(set(names)) != len(names) or not all(names):
+            raise ValueError(
+                f"joint_names: expected {expected} distinct joint names (A1, A2, E1, A3, A4, "
+                f"A5, A6), got {list(names)}"
+            )
+        return names
 
     @staticmethod
     def _config(params: dict) -> ControllerConfig:
@@ -392,8 +525,11 @@ class DmpNode(Node):
         self._log_events()
 
     def _on_joint_states(self, msg: JointState) -> None:
+        names = msg.name
+        if self._to_model_names is not None:
+            names = [self._to_model_names.get(n, n) for n in names]
         self._controller.observe_joints(
-            msg.name, msg.position, self._stamp_s(msg.header.stamp), self._now_s()
+            names, msg.position, self._stamp_s(msg.header.stamp), self._now_s()
         )
         self._log_events()
 
@@ -430,8 +566,9 @@ class DmpNode(Node):
         super().destroy_node()
 
     def _log_events(self) -> None:
-        """The controller's events to the log; a warning with a key at most once per
-        WARNING_PERIOD_S per key."""
+        """``dmp/state`` if it changed, the controller's events to the log; a warning with a
+        key at most once per WARNING_PERIOD_S per key."""
+        self._publish_state()
         events = self._controller.drain_events()
         if not events:
             return
@@ -444,24 +581,128 @@ class DmpNode(Node):
             else:
                 self._throttled.warning(event.text)
 
+    # ------------------------------------------------------------------ state and diagnostics
+    def _publish_state(self) -> None:
+        """``dmp/state`` if the controller's state or its reason changed since the last one.
+
+        One ``DiagnosticStatus`` named ``dmp_node: state`` in a ``DiagnosticArray`` (a standard
+        type with a stamp, shown by ``ros2 topic echo``): ``message`` the state (idle,
+        running, reached, holding), the ``reason`` and, when holding, the ``hold_phase`` as
+        values; level WARN while holding, OK otherwise.
+        """
+        controller = self._controller
+        current = (controller.state, controller.state_reason)
+        if current == self._published_state:
+            return
+        self._published_state = current
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diagnostic_status(self.get_name(), "state", self.diagnostics_hardware_id,
+                                          *self._diagnose_state())]  # fmt: skip
+        try:
+            self._state_pub.publish(array)
+        except RuntimeError:  # the context shut down meanwhile (SIGINT)
+            if self.context.ok():
+                raise
+
+    @property
+    def diagnostics_hardware_id(self) -> str:
+        """The ``hardware_id`` of the statuses (parameter ``hardware_id``)."""
+        return str(self._params["hardware_id"])
+
+    def _diagnose_state(self) -> tuple[int, str, dict]:
+        """``dmp_node: state``: the controller's state and why (WARN while holding)."""
+        controller = self._controller
+        values: dict[str, object] = {"reason": controller.state_reason}
+        if controller.hold_phase is not None:
+            values["hold_phase"] = controller.hold_phase.value
+        if controller.goal is not None:
+            values["goal"] = [round(float(v), 4) for v in controller.goal]
+        level = WARN if controller.state is State.HOLDING else OK
+        return level, controller.state.value, values
+
+    def _diagnose_loop(self) -> tuple[int, str, dict]:
+        """``dmp_node: control loop``: the rate held over the last report window (node clock),
+        the late cycles in it (a tick more than two periods after the last), and in total."""
+        window = self._cycles.report()
+        rate_hz = float(self._params["rate_hz"])
+        counters = self._controller.counters
+        values = {
+            "rate_hz": rate_hz, "rate_held": window["rate_held"],
+            "late_cycles_window": window["late_callbacks"], "cycles_window": window["cycles"],
+            "late_cycles_total": counters["late_cycles"], "cycles_total": counters["cycles"],
+            "time_jumps": counters["time_jumps"],
+        }  # fmt: skip
+        held = window["rate_held"]
+        if held is None:
+            return OK, "no control cycle in the window (clock not running?)", values
+        message = f"{held * rate_hz:.0f} of {rate_hz:g} Hz, {window['late_callbacks']} late"
+        return (WARN if held < RATE_HELD_WARN else OK), message, values
+
+    def _diagnose_inputs(self) -> tuple[int, str, dict]:
+        """``dmp_node: inputs``: age of the last human/hand and joint_states (node clock) and
+        the inputs dropped, by reason; WARN if one is stale while a motion runs or holds."""
+        controller = self._controller
+        now = self._now_s()
+        config = controller.config
+        ages = {}
+        for name, received in (("human/hand", controller.goal_received_s),
+                               ("joint_states", controller.joints_received_s)):  # fmt: skip
+            ages[name] = None if received is None else max(0.0, now - received)
+        stale = [
+            name for name, timeout in (("human/hand", config.goal_timeout_s),
+                                       ("joint_states", config.joint_state_timeout_s))
+            if ages[name] is None or ages[name] > timeout
+        ]  # fmt: skip
+        values = {
+            "hand_age_s": "never" if ages["human/hand"] is None else ages["human/hand"],
+            "joint_states_age_s": (
+                "never" if ages["joint_states"] is None else ages["joint_states"]
+            ),
+            **{f"dropped_{k}": v for k, v in sorted(controller.counters["dropped"].items())},
+        }
+        if not stale:
+            return OK, "human/hand and joint_states fresh", values
+        level = OK if controller.state is State.IDLE else WARN
+        return level, "stale: " + ", ".join(stale), values
+
+    def _diagnose_envelope(self) -> tuple[int, str, dict]:
+        """``dmp_node: safety envelope``: setpoints the envelope limited (joint range, speed,
+        acceleration, workspace, keep-out, tool speed) since the last report; WARN if any (the
+        arm did not follow the DMP there)."""
+        total = int(self._controller.limits_hit)
+        window, self._limits_hit_reported = total - self._limits_hit_reported, total
+        values = {"limited_window": window, "limited_total": total,
+                  "envelope": str(self._controller.envelope.status)}  # fmt: skip
+        if window:
+            return WARN, f"{window} setpoints limited by the envelope", values
+        return OK, "within the limits", values
+
     # ------------------------------------------------------------------ control loop
     def _on_control_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         setpoint = self._controller.tick(self.controller_seconds(now_ns))
+        self._cycles.record(now_ns)
         self._log_events()
         if setpoint is not None:
             self._publish(setpoint, now_ns)
 
     def _publish(self, setpoint: Setpoint, stamp_ns: int) -> None:
-        """The setpoint as ``lwr/joint_trajectory`` and ``dmp/cartesian_setpoint``, stamped with
-        the time it is meant for (``stamp_ns``: the tick's time, exact in ns)."""
-        stamp = self._trajectory.header.stamp
+        """The setpoint on ``command_topic`` (by ``output``) and ``dmp/cartesian_setpoint``,
+        stamped with the time it is meant for (``stamp_ns``: the tick's time, exact in ns)."""
+        stamp = self._cartesian.header.stamp
         stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        self._point.positions = setpoint.positions.tolist()
-        self._point.velocities = setpoint.velocities.tolist()
-        self._point.accelerations = setpoint.accelerations.tolist()
-        self._trajectory_pub.publish(self._trajectory)
-        self._cartesian.header.stamp = stamp
+        if self._output == "forward_command_controller":
+            self._commands.data = setpoint.positions.tolist()
+            self._command_pub.publish(self._commands)
+        else:
+            if not self._zero_stamp:
+                self._trajectory.header.stamp = stamp
+            self._point.positions = setpoint.positions.tolist()
+            if self._trajectory_velocities:
+                self._point.velocities = setpoint.velocities.tolist()
+                self._point.accelerations = setpoint.accelerations.tolist()
+            self._command_pub.publish(self._trajectory)
         position = self._cartesian.pose.position
         x, y, z = self._setpoint_position = tuple(setpoint.position.tolist())
         position.x, position.y, position.z = x, y, z
