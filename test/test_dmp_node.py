@@ -25,10 +25,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from dmp_handover.control import ControllerConfig, HandoverController
+from dmp_handover.control import REACHED_DISTANCE_M, ControllerConfig, HandoverController
 from dmp_handover.dmp import DMP
 from dmp_handover.kinematics import LwrKinematics
-from dmp_handover.control import REACHED_DISTANCE_M
 from dmp_handover.nodes.dmp_node import STATE_QOS, DmpNode, State
 from dmp_handover.nodes.forward_command_controller_mock import ForwardCommandControllerMock
 from dmp_handover.nodes.joint_trajectory_controller_mock import JointTrajectoryControllerMock
@@ -388,7 +387,8 @@ def _step_until_reached(rig: Rig, max_steps: int = 2000) -> None:
         if rig.node.state is State.REACHED:
             return
         rig.step(START_HAND)
-    raise AssertionError(f"not reached: {rig.node.state.value} ({rig.node.controller.state_reason})")
+    controller = rig.node.controller
+    raise AssertionError(f"not reached: {controller.state.value} ({controller.state_reason})")
 
 
 def test_state_topic_reports_each_change_latched_and_reached_accepts_gains(make_rig):
