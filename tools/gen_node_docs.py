@@ -61,13 +61,16 @@ MEANINGS = {
     "lwr/ee_pose": "measured tool pose, `lwr_base`",
     "dmp/cartesian_setpoint": "the DMP's Cartesian setpoint, `lwr_base`",
     "dmp/markers": "RViz: goal, planned path, path so far",
+    "dmp/state": "the controller's state (idle, running, reached, holding) and its reason, "
+    "on every change (transient local)",
     "dmp/start": "start a motion now (from the measured posture to the hand); a held "
     "motion also resumes by itself once the hand and joint_states are fresh again",
     "dmp/reset": "abandon the motion, back to idle",
     "/clock": "the recording's log time (simulated time)",
     "experiment/info": "the recording's JSON metadata",
     "mocap/<subject>/<segment>": "motion-capture markers, `mocap`",
-    "/diagnostics": "health: rate held, late cycles, command freshness, limits hit (1 Hz)",
+    "/diagnostics": "health: rate held, late cycles, input or command freshness, limits hit "
+    "(1 Hz)",
     "robot_description": "the URDF with `lwr_tool` (transient local)",
     "joint_trajectory_controller/joint_trajectory": "joint trajectories (each replaces the "
     "last; zero stamp = now)",
