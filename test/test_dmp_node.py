@@ -424,10 +424,10 @@ def test_state_topic_reports_each_change_latched_and_reached_accepts_gains(make_
 
 def test_diagnostics_report_rate_inputs_envelope_and_state(make_rig):
     rig = make_rig(auto_start=False, hardware_id="lwr_test_arm")
+    rig.node.diagnostics.timer.cancel()  # windows end where the test collects, not on wall time
     rig.step(START_HAND, n=3)
     assert rig.call(rig.start_client).success
-    rig.node.diagnostics.collect()  # the window before the motion
-    rig.node._cycles.report()
+    rig.node.diagnostics.collect()  # ends the report window before the motion
     rig.step(START_HAND, n=100)
     statuses = {s.name: s for s in rig.node.diagnostics.collect().status}
     assert set(statuses) == {"dmp_node: control loop", "dmp_node: inputs",
