@@ -77,6 +77,106 @@ def test_rollout_drive_equals_the_online_integrator(reach_dmp):
     np.testing.assert_allclose(fast.position, loop.position, atol=1e-12)
 
 
+def _held_grid_rollout(dmp, t_obs, obs, t_start, times, x0):
+    """The DMP over ``times`` by one :meth:`DMP.rollout`, each step holding the latest sample
+    observed at or before its start and its goal-velocity estimate (what ``drive`` computed
+    before it ran the controller's motion)."""
+    from dmp_handover.dmp import GoalVelocityEstimator
+
+    latest = np.searchsorted(t_obs, times, side="right") - 1
+    velocities = GoalVelocityEstimator(obs.shape[1]).update_many(t_obs, obs)[latest]
+    return dmp.rollout(times - t_start, goal=obs[latest], x0=x0, goal_velocity=velocities)
+
+
+def test_drive_equals_the_rollout_over_the_held_goal_grid(reach_dmp):
+    """The controller's motion that drive runs is the held-goal DMP of the paper's experiment.
+
+    On the grid both compute the same affine RK4 recursion (the same step maps, their times
+    equal to round-off) with the same held goals: they agree to round-off, bounded by the
+    steps times a few ulp of the amplitude (725 * 8 * 2.2e-16 * 0.8 m = 1e-12 m). Between grid
+    points (0.777 s) drive interpolates where the rollout takes a split step: they differ by
+    the interpolation error the motion clock documents (under 10 nm at h = 2 ms) plus one local
+    RK4 error (far less); no sample falls inside that step, so both hold the same goal.
+    """
+    t_obs = np.arange(0.0, 1.6, 0.01) + 0.003  # never within 1 us of a grid time
+    obs = giver_hand(t_obs)
+    t_start, t_end, dt, x0 = 0.05, 1.5, 0.002, np.array([0.01, -0.02, 0.03])
+    path = drive(reach_dmp, t_obs, obs, t_start, t_end, x0, dt=dt, goal_velocity=True,
+                 include_times=(0.777,))  # fmt: skip
+    on_grid = np.abs(((path.t - t_start) / dt) - np.round((path.t - t_start) / dt)) < 1e-6
+    assert np.count_nonzero(~on_grid) == 1 and path.t[~on_grid][0] == 0.777
+    grid = path.t[on_grid]
+    reference = _held_grid_rollout(reach_dmp, t_obs, obs, t_start, grid, x0)
+    steps = grid.size - 1
+    round_off = steps * 8 * np.finfo(float).eps * np.abs(reference).max()
+    assert np.abs(path.position[on_grid] - reference).max() <= round_off
+    split = _held_grid_rollout(reach_dmp, t_obs, obs, t_start, path.t, x0)
+    np.testing.assert_allclose(path.position[~on_grid], split[~on_grid], rtol=0, atol=1e-8)
+
+
+def test_drive_is_what_the_controller_sets(reach_dmp):
+    """drive's path is the HandoverController's Cartesian setpoints for the same hand stream.
+
+    A controller at 500 Hz on a float clock with a perfect robot (joint states = the last
+    setpoint), the hand observed at 100 Hz with the exchange offset as its goal offset; drive
+    with the same samples, offset, start (the controller's motion start) and grid. The online
+    mode steps the very same ClockedMotion on the same GoalHistory: equal bit for bit; the
+    default batch mode differs by round-off only (the same maps, solved by LAPACK instead of
+    stepped; bound as in the test above).
+    """
+    from dmp_handover.control import ControllerConfig, HandoverController
+    from dmp_handover.dmp import DMP
+    from dmp_handover.kinematics import LwrKinematics
+
+    kinematics = LwrKinematics()
+    t = np.linspace(0.0, 1.0, 201)
+    a, b = np.array([0.3, 0.0, -0.5]), np.array([0.6, 0.05, -0.3])
+    y = a + minimum_jerk(t)[:, None] * (b - a)
+    settings = DmpSettings()
+    dmp = DMP.learn(t, y, formulation="decoupled", K=settings.K, D=settings.D, mu=settings.mu,
+                    sigma=settings.sigma, kv=settings.kv)
+    offset = np.array([0.02, -0.01, 0.03])
+    controller = HandoverController(dmp, kinematics, ControllerConfig(
+        auto_start=False, rate_hz=500.0, exchange_offset=tuple(offset)))  # fmt: skip
+    t_obs = 0.003 + 0.01 * np.arange(160)
+    u = np.clip((t_obs - 0.2) / 0.8, 0.0, 1.0)[:, None]
+    hand = np.array([0.65, 0.05, -0.3]) + minimum_jerk(u) * np.array([-0.1, -0.1, 0.05])
+    assert not any(controller.envelope.goal_workspace.clamp(h + offset)[1] for h in hand)
+    t_start, dt, t_inc = 0.1, 0.002, 0.7771
+    ticks = np.concatenate([t_start + dt * np.arange(1, 651), [t_inc]])
+    ticks.sort()
+    q = kinematics.ready_posture()
+    received = 0
+    setpoints = []
+
+    def observe_until(now):
+        nonlocal received
+        while received < t_obs.size and t_obs[received] <= now:
+            controller.observe_hand(hand[received], t_obs[received], t_obs[received])
+            received += 1
+        controller.observe_joints(kinematics.joint_names, q, now, now)
+
+    observe_until(t_start)
+    assert controller.start(t_start)[0]
+    for now in ticks.tolist():
+        observe_until(now)
+        setpoint = controller.tick(now)
+        q = setpoint.positions
+        setpoints.append(setpoint.position)
+    setpoints = np.array(setpoints)
+    kw = dict(t_start=t_start, t_end=float(ticks[-1]), x0=controller.motion_start, dt=dt,
+              goal_velocity=True, include_times=(t_inc,), goal_offset=offset)
+    for online in (True, False):
+        path = drive(dmp, t_obs, hand, online=online, **kw)
+        np.testing.assert_array_equal(path.t[1:], ticks)
+        if online:
+            np.testing.assert_array_equal(path.position[1:], setpoints)
+        else:
+            round_off = ticks.size * 8 * np.finfo(float).eps * np.abs(setpoints).max()
+            assert np.abs(path.position[1:] - setpoints).max() <= round_off
+    assert np.linalg.norm(setpoints[-1] - (hand[-1] + offset)) < 0.01  # it did follow the hand
+
+
 def test_drive_starts_at_x0_on_a_fixed_step(reach_dmp):
     t_obs = np.arange(0.0, 1.0, 0.01)
     obs = giver_hand(t_obs)

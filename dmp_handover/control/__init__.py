@@ -2,7 +2,8 @@
 
 - :mod:`~dmp_handover.control.controller`: :class:`HandoverController` (states, input policy,
   start, hold and resume, parameter changes), :class:`Setpoint`, :class:`Event`;
-- :mod:`~dmp_handover.control.motion_clock`: the DMP sampled at the clock's time;
+- :mod:`~dmp_handover.control.motion_clock`: the DMP sampled at the clock's time (tick by tick,
+  or a whole known goal history at once: :func:`motion_path`, what ``evaluate`` runs);
 - :mod:`~dmp_handover.control.dmp_config`: the DMP file, its gains, its exchange offset;
 - :mod:`~dmp_handover.control.rate`: the rate a loop holds.
 
@@ -33,7 +34,12 @@ from dmp_handover.control.dmp_config import (
     relearn,
     resolve_dmp_file,
 )
-from dmp_handover.control.motion_clock import ClockedMotion, GoalHistory, grid_period
+from dmp_handover.control.motion_clock import (
+    ClockedMotion,
+    GoalHistory,
+    grid_period,
+    motion_path,
+)
 from dmp_handover.control.rate import RateMonitor
 
 __all__ = [
@@ -59,6 +65,7 @@ __all__ = [
     "gains_of",
     "grid_period",
     "load_dmp_file",
+    "motion_path",
     "relearn",
     "resolve_dmp_file",
 ]

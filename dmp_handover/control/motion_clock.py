@@ -31,7 +31,7 @@ from collections import deque
 import numpy as np
 
 from dmp_handover.dmp import DMP
-from dmp_handover.dmp.integrator import DMPIntegrator
+from dmp_handover.dmp.integrator import DMPIntegrator, integrate
 
 #: Longest grid step, s: the resolution of the goal's zero-order hold. A hand at 1.5 m/s
 #: moves 3 mm in 2 ms; the DMP, a second-order low-pass with a time constant of
@@ -52,6 +52,32 @@ def grid_period(period_s: float, max_grid_s: float = MAX_GRID_S) -> float:
     if not (period_s > 0.0 and math.isfinite(period_s)):
         raise ValueError(f"period_s must be positive and finite, got {period_s!r}")
     return period_s / max(1, math.ceil(period_s / max_grid_s - 1e-9))
+
+
+def hermite_weights(s, h):
+    """Weights of the cubic Hermite interpolant over a step of ``h`` at its fraction ``s``.
+
+    ``(h00, h10, h01, h11, d00, d10, d01, d11)``: the position is
+    ``h00 x0 + h10 v0 + h01 x1 + h11 v1`` and the velocity ``d00 x0 + d10 v0 + d01 x1 + d11 v1``
+    for the states ``(x0, v0)``, ``(x1, v1)`` at the step's ends. ``s`` a float or an array
+    (the same arithmetic either way, so :meth:`ClockedMotion.sample` and :func:`motion_path`
+    interpolate bit for bit alike).
+    """
+    s2, s3 = s * s, s * s * s
+    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, -2 * s3 + 3 * s2, \
+        (s3 - s2) * h
+    d00, d10 = (6 * s2 - 6 * s) / h, 3 * s2 - 4 * s + 1
+    d01, d11 = -d00, 3 * s2 - 2 * s
+    return h00, h10, h01, h11, d00, d10, d01, d11
+
+
+def held_index(received_s: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Index of the goal :meth:`GoalHistory.at` holds at each of ``times``: the last received
+    at or before the time (within :data:`TIME_TOLERANCE_S`), the first before it.
+    ``received_s`` non-decreasing."""
+    index = np.searchsorted(received_s, np.asarray(times, dtype=float) + TIME_TOLERANCE_S,
+                            side="right") - 1  # fmt: skip
+    return np.maximum(index, 0)
 
 
 class GoalHistory:
@@ -158,14 +184,88 @@ class ClockedMotion:
         # cubic Hermite between t_{k-1} and t_k, s in [0, 1) (plain floats: a few us)
         (x0, v0), (x1, v1) = self._before, self._after
         s = (elapsed - (t_after - h)) / h
-        s2, s3 = s * s, s * s * s
-        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h, -2 * s3 + 3 * s2, \
-            (s3 - s2) * h
-        d00, d10 = (6 * s2 - 6 * s) / h, 3 * s2 - 4 * s + 1
-        d01, d11 = -d00, 3 * s2 - 2 * s
+        h00, h10, h01, h11, d00, d10, d01, d11 = hermite_weights(s, h)
         a, b, c, d = x0.tolist(), v0.tolist(), x1.tolist(), v1.tolist()
         position = np.array([h00 * p + h10 * u + h01 * q + h11 * w
                              for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
         velocity = np.array([d00 * p + d10 * u + d01 * q + d11 * w
                              for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
         return position, velocity, elapsed
+
+
+def motion_path(
+    dmp: DMP,
+    x0: np.ndarray,
+    start_s: float,
+    grid_s: float,
+    received_s: np.ndarray,
+    goals: np.ndarray,
+    goal_velocities: np.ndarray,
+    times: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A :class:`ClockedMotion`'s :meth:`~ClockedMotion.sample` at many times, all at once,
+    when the whole goal history is known in advance (a recording, the paper's experiment).
+
+    The motion of ``dmp`` from rest at ``x0`` started at ``start_s``, its :class:`GoalHistory`
+    holding ``goals`` (R, d) with their velocity estimates ``goal_velocities`` (R, d), received
+    at ``received_s`` (R,, non-decreasing): each grid step :math:`[t_k, t_{k+1}]` holds the goal
+    received last at or before :math:`t_k` (:func:`held_index`, what :meth:`GoalHistory.at`
+    finds), so a goal received after :math:`t_k` never enters it, and a time inside a step is the
+    cubic Hermite interpolant of the grid states (:func:`hermite_weights`), exactly as
+    :meth:`ClockedMotion.sample` does. The grid states come from one banded solve over the
+    same step maps the online integrator steps through (:meth:`DMP.step_maps`, the step table
+    of ``grid_s``): the two agree to round-off, and this costs about a microsecond per grid step
+    instead of the online step's few.
+
+    Parameters
+    ----------
+    dmp : DMP
+    x0 : ndarray, shape (d,)
+        Start position, m (at rest).
+    start_s : float
+        Time of the start, s (the clock of ``received_s`` and ``times``).
+    grid_s : float
+        Integration grid, s (:func:`grid_period`).
+    received_s : ndarray, shape (R,)
+    goals, goal_velocities : ndarray, shape (R, d)
+        m and m/s.
+    times : ndarray, shape (n,)
+        Non-decreasing sample times, s.
+
+    Returns
+    -------
+    positions, velocities : ndarray, shape (n, d)
+        m and m/s at ``times`` (the start state before ``start_s``).
+    """
+    times = np.asarray(times, dtype=float).reshape(-1)
+    received = np.asarray(received_s, dtype=float).reshape(-1)
+    goals = np.asarray(goals, dtype=float)
+    goal_velocities = np.asarray(goal_velocities, dtype=float)
+    start = np.asarray(x0, dtype=float).reshape(-1)
+    if received.size == 0 or goals.shape != (received.size, start.size) or \
+            goal_velocities.shape != goals.shape:  # fmt: skip
+        raise ValueError(f"goals: expected ({received.size}, {start.size}) goals and velocities "
+                         f"at {received.size} times, got {goals.shape} and "
+                         f"{goal_velocities.shape}")  # fmt: skip
+    h = float(grid_s)
+    start_s = float(start_s)
+    elapsed = np.maximum(0.0, times - start_s)
+    needed = np.ceil(elapsed / h - 1e-9).astype(int)  # grid points integrated at each time
+    n_steps = int(needed.max()) if needed.size else 0
+    index = held_index(received, start_s + np.arange(n_steps + 1) * h)
+    positions, states = integrate(
+        dmp.step_maps(h, n_steps), start, goals[index], goal_velocities[index], states=True
+    )
+    velocities = states / float(dmp.tau)
+    x, v = positions[needed], velocities[needed]
+    inside = (needed > 0) & (elapsed < needed * h - 1e-12)
+    if np.any(inside):
+        k = needed[inside]
+        s = (elapsed[inside] - (k * h - h)) / h
+        h00, h10, h01, h11, d00, d10, d01, d11 = (
+            w[:, None] for w in hermite_weights(s, h)
+        )
+        x0s, v0s, x1s, v1s = positions[k - 1], velocities[k - 1], positions[k], velocities[k]
+        x[inside] = h00 * x0s + h10 * v0s + h01 * x1s + h11 * v1s
+        v[inside] = d00 * x0s + d10 * v0s + d01 * x1s + d11 * v1s
+    return x, v

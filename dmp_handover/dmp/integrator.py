@@ -191,7 +191,9 @@ def backward_difference(t: Array, goal: Array) -> Array:
     return velocity
 
 
-def integrate(rows: Array, x0: Array, goal: Array, goal_velocity: Array) -> Array:
+def integrate(
+    rows: Array, x0: Array, goal: Array, goal_velocity: Array, states: bool = False
+) -> Array | tuple[Array, Array]:
     r"""Positions from rest at ``x0`` through the step maps ``rows`` (a rollout).
 
     The recursion :math:`z_{k+1} = \Phi_k z_k + \Gamma_k u_k` is one unit lower-triangular
@@ -206,16 +208,21 @@ def integrate(rows: Array, x0: Array, goal: Array, goal_velocity: Array) -> Arra
     x0 : ndarray, shape (d,)
     goal, goal_velocity : ndarray, shape (n, d)
         Goal and its velocity (m/s) at each time; step k uses sample k.
+    states : bool
+        Also return the velocity state :math:`v` (eq 1: :math:`\tau \dot x`) at each time.
 
     Returns
     -------
     positions : ndarray, shape (n, d)
+    velocity_states : ndarray, shape (n, d)
+        Only with ``states``: :math:`v`, what :class:`DMPIntegrator` carries between steps.
     """
     steps, n_dims, _ = rows.shape
     n = steps + 1
     g = goal[:-1]
     gd = goal_velocity[:-1]
     positions = np.empty((n, n_dims))
+    velocity_states = np.empty((n, n_dims)) if states else None
     for j in range(n_dims):
         r = rows[:, j, :]
         band = np.zeros((4, 2 * n))
@@ -233,7 +240,9 @@ def integrate(rows: Array, x0: Array, goal: Array, goal_velocity: Array) -> Arra
         if info != 0:  # unit diagonal: cannot happen; keep LAPACK's word if it does
             raise FloatingPointError(f"banded forward substitution failed (info={info})")
         positions[:, j] = solution[0::2]
-    return positions
+        if states:
+            velocity_states[:, j] = solution[1::2]
+    return (positions, velocity_states) if states else positions
 
 
 class DMPIntegrator:

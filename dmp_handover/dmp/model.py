@@ -406,6 +406,31 @@ class DMP:
             cached = self._tables[key] = (table, table.reshape(len(table), -1).tolist())
         return cached[0]
 
+    def step_maps(self, dt: float, count: int) -> Array:
+        """The maps of the first ``count`` steps at a fixed period ``dt`` from t = 0.
+
+        The step table's (:meth:`step_table`, computed once and cached) as far as it reaches,
+        and past it maps computed the same way, as :class:`DMPIntegrator` does when it steps
+        past the table: so :func:`~dmp_handover.dmp.integrator.integrate` over these maps and
+        the online integrator stepping at ``dt`` agree to round-off.
+
+        Returns
+        -------
+        rows : ndarray, shape (count, d, 12)
+        """
+        count = int(count)
+        if count < 0:
+            raise ValueError(f"count must be >= 0, got {count}")
+        table = self.step_table(dt)
+        if count <= len(table):
+            return table[:count]
+        t = (len(table) + np.arange(count - len(table))) * float(dt)
+        extra = rk4_maps(
+            self.coefficients, t, np.full(len(t), float(dt)), self.tau, self.D, self.K,
+            self.time_resolution,
+        )
+        return np.concatenate([table, extra])
+
     # -- input checks ----------------------------------------------------------------------
     def _check_point(self, value: ArrayLike | None, name: str, default: Array) -> Array:
         if value is None:

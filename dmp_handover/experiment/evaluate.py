@@ -17,6 +17,12 @@ Conventions
   of the step (zero-order hold), and ``decoupled_kv`` gets the goal velocity from the core's
   causal :class:`~dmp_handover.dmp.GoalVelocityEstimator` updated with each sample as it
   arrives. Nothing from the future of the observed hand enters the generated path.
+- One implementation: the DMP is driven by the robot controller's own motion code
+  (:mod:`dmp_handover.control.motion_clock`: :class:`~dmp_handover.control.GoalHistory`,
+  :class:`~dmp_handover.control.ClockedMotion` and its batch form
+  :func:`~dmp_handover.control.motion_path`), i.e. the Cartesian part of
+  :class:`~dmp_handover.control.HandoverController` with an ideal robot (no IK, no envelope,
+  no workspace clamp), so the experiment and the robot loop cannot disagree.
 """
 
 from __future__ import annotations
@@ -32,6 +38,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dmp_handover.control.controller import ControllerConfig
+from dmp_handover.control.motion_clock import (
+    TIME_TOLERANCE_S,
+    ClockedMotion,
+    GoalHistory,
+    motion_path,
+)
+from dmp_handover.dmp import GoalVelocityEstimator
 from dmp_handover.errors import InputError, RecordingError
 from dmp_handover.experiment import metrics, report
 from dmp_handover.experiment.learn import (
@@ -68,8 +82,8 @@ ARRIVAL_TOLERANCE_M = 0.02
 #: Integration step of the DMP while driving it (s): 500 Hz, a control-loop rate.
 DEFAULT_DT = 0.002
 
-#: Cut-off of the causal goal-velocity estimator (Hz).
-GOAL_VELOCITY_CUTOFF_HZ = 5.0
+#: Cut-off of the causal goal-velocity estimator (Hz): the controller's default.
+GOAL_VELOCITY_CUTOFF_HZ = ControllerConfig.goal_velocity_cutoff_hz
 
 #: The DMP keeps running this long after the exchange (while both hands hold the object), so
 #: that ``time_to_goal_s`` can tell a DMP that arrives shortly after the partner from one that
@@ -187,12 +201,18 @@ def drive(
     online: bool = False,
     goal_offset: ArrayLike | None = None,
 ) -> DrivenPath:
-    """Run a DMP with an observed hand as its moving goal, causally, as a control loop would.
+    """Run a DMP with an observed hand as its moving goal, causally, as the robot's controller
+    does: its motion (:class:`~dmp_handover.control.ClockedMotion` on a
+    :class:`~dmp_handover.control.GoalHistory`) with an ideal robot.
 
-    The DMP starts at ``x0`` at ``t_start`` and is stepped by ``dt`` up to ``t_end``. During
-    the step :math:`[t_k, t_k + dt]` the goal is the latest observed sample with time
-    :math:`\\le t_k` (zero-order hold: linear interpolation toward the next sample would use
-    the future), and with ``goal_velocity`` the eq 11 term gets
+    The DMP starts at ``x0`` at ``t_start`` and is integrated on the grid
+    :math:`t_k = t_{start} + k\\,dt` up to ``t_end``. During the step :math:`[t_k, t_k + dt]`
+    the goal is the latest observed sample with time :math:`\\le t_k` (zero-order hold: linear
+    interpolation toward the next sample would use the future; a sample within
+    :data:`~dmp_handover.control.motion_clock.TIME_TOLERANCE_S` after :math:`t_k` counts as at
+    it, the float resolution of a clock), a time between grid points (``t_end``,
+    ``include_times``) is the cubic Hermite interpolant of the grid states, and with
+    ``goal_velocity`` the eq 11 term gets
 
     .. math::
 
@@ -201,7 +221,12 @@ def drive(
 
     the estimator's output after the latest sample (it is updated once per observed sample,
     in order, and each output depends on that sample and earlier ones only). So the position
-    at any time :math:`t` depends only on observed samples strictly before :math:`t`.
+    at any time :math:`t` depends only on observed samples at or before the last grid point
+    before :math:`t`. With ``dt`` at most
+    :data:`~dmp_handover.control.motion_clock.MAX_GRID_S` this is the grid of a
+    :class:`~dmp_handover.control.HandoverController` at ``rate_hz = 1 / dt``, and the path
+    its Cartesian setpoints (``Setpoint.position``) at the same times, for the goal
+    ``hand + goal_offset`` inside the workspace.
 
     Parameters
     ----------
@@ -223,11 +248,13 @@ def drive(
         Cut-off of the goal-velocity estimator (Hz).
     include_times : sequence of float
         Times inside (t_start, t_end) at which a sample is wanted exactly (e.g. the exchange):
-        the step that would cross one is split there.
+        sampled there as a controller tick at that time would be.
     online : bool
-        Step the online integrator (``dmp.start()``, ``it.step()``, as the DMP node does)
-        instead of one :meth:`DMP.rollout` over the same held goal and goal-velocity samples
-        (the default: several times faster, the same result to round-off).
+        Feed the observed samples one by one to a :class:`~dmp_handover.control.GoalHistory`
+        and sample the :class:`~dmp_handover.control.ClockedMotion` at each time (stepping the
+        online integrator, as the controller does) instead of its batch form
+        :func:`~dmp_handover.control.motion_path` (the default: several times faster, the same
+        result to round-off).
     goal_offset : array_like, shape (d,), optional
         Added to every observed sample before it becomes the goal: the exchange offset (the
         robot's hand relative to the partner's at the exchange, ``metadata["exchange_offset"]``
@@ -251,15 +278,28 @@ def drive(
     )
     start = np.asarray(x0, dtype=float)
     if not online:
-        return _rollout(dmp, inputs, start)
-    times, goals, velocities = inputs.times, inputs.goals, inputs.velocities
-    n_steps = times.size - 1
-    path = np.empty((n_steps + 1, goals.shape[1]))
-    it = dmp.start(x0=start, goal=goals[0])
-    path[0] = it.position
-    for k in range(n_steps):
-        path[k + 1] = it.step(float(inputs.steps[k]), goals[k], goal_velocity=velocities[k])
-    return DrivenPath(times, path)
+        return _run(dmp, inputs, start)
+    # the controller's way: each sample enters the history when it is observed, and the
+    # motion is sampled at each time (integrating the grid steps up to it)
+    dmp.step_table(inputs.grid_s)
+    history = GoalHistory(maxlen=max(len(inputs.goal_times), 1))
+    received, goals, velocities = inputs.goal_times, inputs.goals, inputs.velocities
+    n_received = 0
+
+    def receive_until(t: float) -> None:
+        nonlocal n_received
+        while n_received < len(received) and received[n_received] <= t:
+            history.append(float(received[n_received]), goals[n_received],
+                           velocities[n_received])  # fmt: skip
+            n_received += 1
+
+    receive_until(inputs.t_start)
+    motion = ClockedMotion(dmp, start, inputs.t_start, inputs.grid_s, history)
+    path = np.empty((inputs.times.size, start.size))
+    for k, t in enumerate(inputs.times.tolist()):
+        receive_until(t)
+        path[k] = motion.sample(t)[0]
+    return DrivenPath(inputs.times, path)
 
 
 def _offset(observed: ArrayLike, goal_offset: ArrayLike | None) -> NDArray:
@@ -288,13 +328,14 @@ def exchange_offset_of(dmp) -> NDArray:
 
 @dataclass(frozen=True)
 class _DriveInputs:
-    """The time grid and the held goal (and goal velocity) of one run of :func:`drive`."""
+    """The sample times and the goal history of one run of :func:`drive`."""
 
     t_start: float  # s, the observed clock
-    times: NDArray  # (M + 1,) s, the observed clock, from t_start
-    steps: NDArray  # (M,) s, regular steps exactly dt
-    goals: NDArray  # (M + 1, d) held goal at each time
-    velocities: NDArray  # (M + 1, d) held goal velocity (zeros without the estimator)
+    grid_s: float  # s, the integration grid (drive's dt)
+    times: NDArray  # (M + 1,) s, the observed clock, from t_start: where the path is sampled
+    goal_times: NDArray  # (R,) s, when each goal was observed
+    goals: NDArray  # (R, d) observed hand plus the offset
+    velocities: NDArray  # (R, d) goal-velocity estimate after each (zeros without it)
 
 
 def _drive_inputs(
@@ -307,16 +348,14 @@ def _drive_inputs(
     cutoff_hz: float,
     include_times: Sequence[float],
 ) -> _DriveInputs:
-    """Check the arguments of :func:`drive` and build its grid and held inputs."""
-    from dmp_handover.dmp import GoalVelocityEstimator
-
+    """Check the arguments of :func:`drive` and build its sample times and goal history."""
     t_obs = np.asarray(t_observed, dtype=float)
     obs = np.asarray(observed, dtype=float)
     if not (dt > 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt: must be a finite value > 0, got {dt}")
     if not t_end > t_start:
         raise ValueError(f"t_end ({t_end}) must be after t_start ({t_start})")
-    if t_obs.ndim != 1 or obs.shape[0] != t_obs.shape[0] or t_obs.size == 0:
+    if t_obs.ndim != 1 or obs.ndim != 2 or obs.shape[0] != t_obs.shape[0] or t_obs.size == 0:
         raise ValueError(f"observed: expected (R, d) samples at (R,) times, got {obs.shape}")
     if t_obs[0] > t_start:
         raise ValueError(
@@ -327,32 +366,28 @@ def _drive_inputs(
     extra = [t for t in (t_end, *include_times) if t_start < t <= t_end]
     times = np.unique(np.concatenate([grid, extra]))
     times = times[np.concatenate([[True], np.diff(times) > 1e-9])]  # no sliver steps
-    steps = np.diff(times)
-    # regular steps exactly dt (not the rounded differences), so the integrator reuses its
-    # precomputed step maps instead of recomputing them for every slightly different dt
-    steps[np.abs(steps - dt) < 1e-9] = dt
-    # index of the latest sample observed at or before times[k]: the goal held over step k
-    latest = np.searchsorted(t_obs, times, side="right") - 1
-    goals = obs[latest]
+    # the samples any step can hold (none after the last time)
+    used = int(np.searchsorted(t_obs, times[-1] + TIME_TOLERANCE_S, side="right"))
+    t_obs, obs = t_obs[:used], obs[:used]
     if goal_velocity:
         # the estimate after each observed sample depends on that sample and earlier ones
         # only, so holding it from the sample's time on is causal
-        estimator = GoalVelocityEstimator(obs.shape[1], cutoff_hz=cutoff_hz)
-        last = int(latest[-1])
-        at_sample = estimator.update_many(t_obs[: last + 1], obs[: last + 1])
-        velocities = at_sample[latest]
+        velocities = GoalVelocityEstimator(obs.shape[1], cutoff_hz=cutoff_hz).update_many(
+            t_obs, obs
+        )
     else:
-        velocities = np.zeros_like(goals)
-    return _DriveInputs(t_start, times, steps, goals, velocities)
+        velocities = np.zeros_like(obs)
+    return _DriveInputs(float(t_start), float(dt), times, t_obs, obs, velocities)
 
 
-def _rollout(dmp, inputs: _DriveInputs, x0: NDArray) -> DrivenPath:
-    """:meth:`DMP.rollout` over the inputs of :func:`drive` (its default, offline mode)."""
-    times = inputs.times
-    path = dmp.rollout(
-        times - inputs.t_start, goal=inputs.goals, x0=x0, goal_velocity=inputs.velocities
+def _run(dmp, inputs: _DriveInputs, x0: NDArray) -> DrivenPath:
+    """The controller's motion sampled at the inputs' times, in one batch (:func:`drive`'s
+    default mode)."""
+    positions, _ = motion_path(
+        dmp, x0, inputs.t_start, inputs.grid_s, inputs.goal_times, inputs.goals,
+        inputs.velocities, inputs.times,
     )
-    return DrivenPath(times, np.asarray(path).reshape(times.size, -1))
+    return DrivenPath(inputs.times, positions)
 
 
 def formulation_dmps(base, settings: DmpSettings) -> dict:
@@ -424,7 +459,7 @@ def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True,
     )
     if not goal_velocity:
         return TrialPlan(start_position(trial), inputs, None)
-    # the same grid and goals with the velocity drive() holds at zero for kv = 0
+    # the same times and goals with the velocity drive() holds at zero for kv = 0
     held = replace(inputs, velocities=np.zeros_like(inputs.goals))
     return TrialPlan(start_position(trial), held, inputs)
 
@@ -432,10 +467,10 @@ def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True,
 def run_planned(dmp, plan: TrialPlan, formulation: str) -> DrivenPath:
     """:func:`run_trial` from a :class:`TrialPlan` of the trial (the same path)."""
     if formulation != "decoupled_kv":
-        return _rollout(dmp, plan.held, plan.x0)
+        return _run(dmp, plan.held, plan.x0)
     if plan.estimated is None:
         raise ValueError("plan: made without the goal-velocity estimate that decoupled_kv needs")
-    return _rollout(dmp, plan.estimated, plan.x0)
+    return _run(dmp, plan.estimated, plan.x0)
 
 
 def approach_part(trial: Trial, path: DrivenPath) -> DrivenPath:
