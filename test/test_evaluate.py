@@ -177,6 +177,26 @@ def test_drive_is_what_the_controller_sets(reach_dmp):
     assert np.linalg.norm(setpoints[-1] - (hand[-1] + offset)) < 0.01  # it did follow the hand
 
 
+def test_a_sample_at_a_grid_time_is_held_from_it_whatever_the_rounding(reach_dmp):
+    """Samples at grid times (a 100 Hz recording, the DMP started on a sample): each is held
+    from its grid time on, as the controller's GoalHistory does, whether the float times put it
+    an ulp before or after the grid time (or 0.5 us after: the clock's float resolution)."""
+    t_start, dt = 0.1, 0.002
+    t_obs = t_start + 0.01 * np.arange(120)  # every fifth grid time, to rounding
+    obs = giver_hand(t_obs)
+    kw = dict(t_start=t_start, t_end=1.2, x0=np.zeros(3), dt=dt)
+    exact = drive(reach_dmp, t_obs, obs, **kw)
+    for shift in (-1e-12, 1e-12, 5e-7):
+        moved = drive(reach_dmp, t_obs + shift, obs, **kw)
+        np.testing.assert_array_equal(moved.position, exact.position)
+    # held from the grid time, not one step later: a change at 0.5 s moves the path at 0.502 s
+    changed = obs.copy()
+    changed[np.round(t_obs, 9) >= 0.5] += 0.1
+    after = drive(reach_dmp, t_obs, changed, **kw)
+    first = int(np.flatnonzero(np.any(after.position != exact.position, axis=1))[0])
+    assert exact.t[first] == pytest.approx(0.502, abs=1e-9)
+
+
 def test_drive_starts_at_x0_on_a_fixed_step(reach_dmp):
     t_obs = np.arange(0.0, 1.0, 0.01)
     obs = giver_hand(t_obs)

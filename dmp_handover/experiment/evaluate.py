@@ -357,7 +357,7 @@ def _drive_inputs(
         raise ValueError(f"t_end ({t_end}) must be after t_start ({t_start})")
     if t_obs.ndim != 1 or obs.ndim != 2 or obs.shape[0] != t_obs.shape[0] or t_obs.size == 0:
         raise ValueError(f"observed: expected (R, d) samples at (R,) times, got {obs.shape}")
-    if t_obs[0] > t_start:
+    if t_obs[0] > t_start + TIME_TOLERANCE_S:  # as the hold counts a sample at a grid time
         raise ValueError(
             f"t_observed: the observed hand starts at {t_obs[0]:.3f} s, after t_start "
             f"{t_start:.3f} s: the goal at start is unknown"
