@@ -65,7 +65,8 @@ def test_generated_path_before_t_ignores_the_observed_future(reach_dmp, formulat
 
 
 def test_rollout_drive_equals_the_online_integrator(reach_dmp):
-    """The default (one rollout) and the control-loop path (dmp.start, it.step) agree."""
+    """The default (the motion's batch form) and the control-loop path (ClockedMotion stepping
+    the online integrator) agree to round-off."""
     t_obs = np.arange(0.0, 1.6, 0.01) + 0.003
     obs = giver_hand(t_obs)
     kw = dict(t_start=0.05, t_end=1.5, x0=np.zeros(3), goal_velocity=True,

@@ -21,6 +21,10 @@ The grid is the nominal period split into equal parts of at most :data:`MAX_GRID
 DMP's precomputed step table (:meth:`DMP.step_table`) is used and every tick at the nominal
 rate lands on a grid point. A slow, jittery or bursty loop changes how often the motion is
 sampled, never how long it takes; a stall of 0.5 s costs 250 kernel steps of about 2 us.
+
+When the whole goal history is known in advance (a recording: the paper's experiment),
+:func:`motion_path` gives what :meth:`ClockedMotion.sample` would at many times at once, the
+grid states from one banded solve over the same step maps (equal to round-off).
 """
 
 from __future__ import annotations
@@ -54,7 +58,9 @@ def grid_period(period_s: float, max_grid_s: float = MAX_GRID_S) -> float:
     return period_s / max(1, math.ceil(period_s / max_grid_s - 1e-9))
 
 
-def hermite_weights(s, h):
+def hermite_weights(
+    s: float | np.ndarray, h: float
+) -> tuple[float | np.ndarray, ...]:
     """Weights of the cubic Hermite interpolant over a step of ``h`` at its fraction ``s``.
 
     ``(h00, h10, h01, h11, d00, d10, d01, d11)``: the position is
@@ -208,7 +214,7 @@ def motion_path(
 
     The motion of ``dmp`` from rest at ``x0`` started at ``start_s``, its :class:`GoalHistory`
     holding ``goals`` (R, d) with their velocity estimates ``goal_velocities`` (R, d), received
-    at ``received_s`` (R,, non-decreasing): each grid step :math:`[t_k, t_{k+1}]` holds the goal
+    at ``received_s`` (R,), non-decreasing: each grid step :math:`[t_k, t_{k+1}]` holds the goal
     received last at or before :math:`t_k` (:func:`held_index`, what :meth:`GoalHistory.at`
     finds), so a goal received after :math:`t_k` never enters it, and a time inside a step is the
     cubic Hermite interpolant of the grid states (:func:`hermite_weights`), exactly as

@@ -437,8 +437,8 @@ def start_position(trial: Trial) -> NDArray:
 class TrialPlan:
     """What :func:`run_trial` computes from a trial alone, shared by every DMP driven with it.
 
-    The start position, the time grid and the held goal do not depend on the DMP, nor does the
-    goal-velocity estimate (``decoupled_kv``), so :func:`evaluate_trials` and :func:`sweep`
+    The start position, the sample times and the goal history do not depend on the DMP, nor
+    does the goal-velocity estimate (``decoupled_kv``), so :func:`evaluate_trials` and :func:`sweep`
     compute them once per trial instead of once per formulation and setting; driving with a
     plan gives the same path as :func:`run_trial`, bit for bit.
     """
