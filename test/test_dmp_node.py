@@ -10,6 +10,8 @@ that the node publishes what the controller computes, its parameters and service
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import rclpy
@@ -411,8 +413,13 @@ def test_state_topic_reports_each_change_latched_and_reached_accepts_gains(make_
     late: list[str] = []
     rig.peer.create_subscription(DiagnosticArray, "dmp/state",
                                  lambda msg: late.append(msg.status[0].message), STATE_QOS)
-    rig.step(START_HAND, n=5)
-    assert late == ["reached"]  # the last state, though published before it joined
+    # the late subscriber gets the latched state once DDS has matched it (wall-clock discovery,
+    # so step until it arrives, a bounded number of times; the state itself does not change)
+    deadline = time.monotonic() + 10.0
+    while not late and time.monotonic() < deadline:
+        rig.step(START_HAND)
+    assert late[:1] == ["reached"]  # the last state, though published before it joined
+    assert set(late) == {"reached"}
 
     result = rig.node.set_parameters([Parameter("K", value=300.0)])[0]
     assert result.successful, result.reason
