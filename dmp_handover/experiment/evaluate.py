@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dmp_handover.control.controller import ControllerConfig
+from dmp_handover.control.dmp_config import exchange_offset_of as controller_offset
 from dmp_handover.control.motion_clock import (
     TIME_TOLERANCE_S,
     ClockedMotion,
@@ -316,14 +317,13 @@ def _offset(observed: ArrayLike, goal_offset: ArrayLike | None) -> NDArray:
 
 
 def exchange_offset_of(dmp) -> NDArray:
-    """``metadata["exchange_offset"]`` of a learned DMP (m, its frame), zeros when absent."""
-    value = (getattr(dmp, "metadata", None) or {}).get("exchange_offset")
-    if value is None:
-        return np.zeros(3)
-    offset = np.asarray(value, dtype=float).reshape(-1)
-    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
-        raise InputError(f"exchange_offset: expected 3 finite values (m), got {value!r}")
-    return offset
+    """``metadata["exchange_offset"]`` of a learned DMP (m, its frame), zeros when absent: the
+    controller's reader (:func:`dmp_handover.control.exchange_offset_of`), a bad value as the
+    experiment's InputError."""
+    try:
+        return controller_offset(dmp)
+    except ValueError as err:
+        raise InputError(str(err)) from err
 
 
 @dataclass(frozen=True)
