@@ -28,12 +28,13 @@ import yaml
 
 from dmp_handover.errors import InputError
 
-#: /clock period of a replay on the wall clock (s): 1 ms, so that dmp_node's 500 Hz timer on
-#: simulated time keeps its rate (as the real-time demo does).
-CLOCK_PERIOD_S = 0.001
+#: /clock period of a replay on the wall clock (s): dmp_node's control period (2 ms at 500 Hz),
+#: the rate its timer on simulated time needs to keep (as the real-time demo does); a faster
+#: clock costs every node on simulated time one more callback per message and gains nothing.
+CLOCK_PERIOD_S = 0.002
 #: Replay parameters that are the demo's and not a user's to keep (dmp-handover params sets them).
 _REPLAY = {"deterministic": False, "autoplay": True, "loop": False, "delay_s": 0.5,
-           "clock_period_s": CLOCK_PERIOD_S}  # fmt: skip
+           "clock_period_s": CLOCK_PERIOD_S, "max_clock_step_s": 2.0 * CLOCK_PERIOD_S}  # fmt: skip
 
 
 def _nested(flat: Mapping[str, Any]) -> dict[str, Any]:

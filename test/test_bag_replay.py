@@ -215,6 +215,30 @@ def test_real_time_playback_delivers_everything_on_a_monotonic_clock(ros, bag):
     assert probe.clocks[0] >= T0_NS
 
 
+@pytest.mark.parametrize("max_step_s", [0.004, 0.0])
+def test_real_time_clock_steps_are_bounded_after_a_stall(ros, bag, max_step_s):
+    """``max_clock_step_s``: after a stall of the replaying process (here 0.25 s without a
+    callback), /clock catches up in steps of at most that much instead of jumping; 0 keeps
+    the unbounded clock of ``ros2 bag play`` (a jump of the stall's length)."""
+    context, executor, add = ros
+    probe = add(Probe(context))
+    replay = add(BagReplay(bag=bag, rate=1.0, delay_s=0.0, autoplay=False, clock_period_s=0.002,
+                           max_clock_step_s=max_step_s, context=context))  # fmt: skip
+    connect(executor, replay, probe)
+    replay.play()
+    spin_until(executor, lambda: len(probe.clocks) > 5 and probe.clocks[-1] > T0_NS)
+    time.sleep(0.25)  # the stall: nothing runs, the wall clock goes on
+    spin_until(executor, lambda: replay.done)
+    spin_until(executor, lambda: probe.clocks[-1] >= log_times()[-1])
+    steps = np.diff(probe.clocks)
+    assert np.all(steps >= 0)
+    if max_step_s:
+        assert steps.max() <= round(max_step_s * 1e9)
+    else:
+        assert steps.max() >= 0.2e9
+    assert len(probe.poses) == N_MOCAP  # nothing lost either way
+
+
 def test_standalone_deterministic_mode_waits_for_the_sync_topic(ros, bag):
     context, executor, add = ros
     probe = add(Probe(context, tick_topic="tick"))

@@ -166,6 +166,46 @@ def test_a_motion_runs_reaches_the_hand_and_reset_returns_to_idle(dmp, kinematic
     assert w.start()[0]  # a new motion from where the arm is
 
 
+def test_a_scheduled_start_fires_once_at_the_first_tick_at_or_after_its_time(dmp, kinematics):
+    """``schedule_start``: the motion starts at the first tick at or after the time (none
+    before), as a start called there would; once (reset does not re-arm it); a start refused
+    there (inputs not fresh) is tried again each tick, warned about once; None disarms."""
+    w = World(dmp, kinematics)
+    w.c.schedule_start(0.0515)  # between two ticks of the 2 ms loop
+    w.run(0.05)
+    assert w.c.state is State.IDLE and w.setpoints == [] and w.c.scheduled_start == 0.0515
+    w.tick(0.052)
+    assert w.c.state is State.RUNNING and "scheduled" in w.c.state_reason
+    assert w.c.scheduled_start is None
+    w.run(0.02)
+    first = w.setpoints[0]
+    assert first.stamp == pytest.approx(0.054)  # the next tick: the first with time to move
+    assert first.time_from_start == pytest.approx(0.002)
+    w.c.reset("test")
+    w.run(0.1)
+    assert w.c.state is State.IDLE  # fired once: not re-armed by the reset
+
+    w = World(dmp, kinematics)
+    w.joints_on = False
+    w.run(0.3)  # joint states older than joint_state_timeout_s (0.2 s)
+    w.c.schedule_start(w.now)
+    w.run(0.01)
+    assert w.c.state is State.IDLE and w.c.scheduled_start is not None
+    refusals = [e for e in w.c.drain_events() if "scheduled start refused" in e.text]
+    assert len(refusals) == 1 and "joint_states" in refusals[0].text
+    w.joints_on = True
+    w.run(0.004)  # fresh again: started at the next tick
+    assert w.c.state is State.RUNNING and w.c.scheduled_start is None
+
+    w = World(dmp, kinematics)
+    w.c.schedule_start(0.02)
+    w.c.schedule_start(None)
+    w.run(0.1)
+    assert w.c.state is State.IDLE
+    with pytest.raises(ValueError, match="start time"):
+        w.c.schedule_start(math.nan)
+
+
 def test_reached_needs_the_dmp_done_near_the_goal_and_at_rest(dmp, kinematics):
     """The first setpoint reported reached is at t >= tau, within the distance, under the
     speed; a hand that keeps moving is still followed after it."""

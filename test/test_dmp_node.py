@@ -301,6 +301,28 @@ def test_start_is_refused_without_a_goal_or_joint_states(make_rig):
     assert rig.node.state is State.IDLE
 
 
+def test_start_time_parameter_starts_the_motion_at_that_node_clock_time(make_rig):
+    """``start_time_s`` (the node clock's seconds, simulated time here): the motion starts at
+    the first control cycle at or after it, with no service call; set at run time, it arms
+    again."""
+    start_ns = T0_NS + 20 * PERIOD_NS + PERIOD_NS // 2  # between two cycles
+    rig = make_rig(auto_start=False, start_time_s=start_ns * 1e-9)
+    rig.step(START_HAND, n=10)  # the node clock at T0_NS + 11 periods
+    assert rig.node.state is State.IDLE and rig.setpoints == []
+    rig.step(START_HAND, n=12)
+    assert rig.node.state is State.RUNNING
+    first_stamp = rig.setpoints[0][0]
+    # started at the first cycle after start_ns, its first setpoint one cycle later
+    assert start_ns < first_stamp <= start_ns + 2 * PERIOD_NS
+    assert rig.call(rig.reset_client).success
+    rig.step(START_HAND, n=5)
+    assert rig.node.state is State.IDLE  # once: the reset did not re-arm it
+    later = rig.now_ns + 4 * PERIOD_NS
+    assert rig.node.set_parameters([Parameter("start_time_s", value=later * 1e-9)])[0].successful
+    rig.step(START_HAND, n=6)
+    assert rig.node.state is State.RUNNING
+
+
 def test_reset_returns_to_idle_and_stops_the_setpoints(make_rig):
     rig = make_rig(auto_start=False)
     rig.step(START_HAND, n=3)

@@ -13,7 +13,6 @@ from ros_helpers import replay_setpoints
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration import (
     NODE_MODULES,
-    START_GRACE_S,
     build_graph,
     load_graph_config,
     node_class,
@@ -286,8 +285,9 @@ def test_realtime_demo_starts_at_the_receivers_onset(tmp_path):
                       figures=False, quiet=True)  # fmt: skip
     row = result.metrics["results"][0]
     assert row["mode"] == "realtime"
-    # the motion starts at the recorded onset, or within the grace for a node a little late
-    # (node clock); before the fix it never started on a loaded machine
+    # dmp_node starts the motion at its first control cycle at or after the onset (its
+    # start_time_s), and its first setpoint is the next cycle's: at most two periods after
+    # the onset, the longest period the loop had (node clock)
     delay = row["motion_start_s"] - row["receiver_onset_s"]
-    assert -0.01 < delay <= START_GRACE_S + 0.01, row
+    assert -1e-9 <= delay <= 2.0 * row["dmp_period_max_s"] + 1e-6, row
     assert row["dmp_cycles"] > 0 and len(result.run.t_joints) > 100

@@ -291,6 +291,8 @@ class HandoverController:
         self._last_tick_s: float | None = None
         self._irregular_until = -math.inf  # the IK iterates twice until then
         self._last_stamp_s = 0.0  # stamp of the last setpoint (or of the envelope's reset)
+        self._scheduled_start_s: float | None = None  # start a motion at this time (once)
+        self._schedule_refusal = ""  # why the scheduled start was last refused
         self._config_offset = self._configured_offset()
         self._motion_offset = self._config_offset  # the offset of the motion under way
         self._goals_offset = self._config_offset  # the offset of the goals in the history
@@ -303,6 +305,27 @@ class HandoverController:
         self._time_from_start = 0.0
 
     # ------------------------------------------------------------------ properties
+    @property
+    def scheduled_start(self) -> float | None:
+        """When a motion is to start by itself (s, the controller's clock; None: not armed)."""
+        return self._scheduled_start_s
+
+    def schedule_start(self, at_s: float | None) -> None:
+        """Start a motion at ``at_s`` (the controller's clock), once; None disarms.
+
+        The first :meth:`tick` at or after ``at_s`` while ``idle`` calls :meth:`start` for that
+        tick: a start at a known time (a recording's receiver onset, an experiment's cue)
+        without a service call's latency. A start refused there (an input not fresh yet) is
+        tried again at every tick until it succeeds or is disarmed, with one warning per
+        reason. It fires once: :meth:`reset` does not re-arm it.
+        """
+        if at_s is not None:
+            at_s = float(at_s)
+            if not math.isfinite(at_s):
+                raise ValueError(f"start time: expected a finite time (s), got {at_s!r}")
+        self._scheduled_start_s = at_s
+        self._schedule_refusal = ""
+
     @property
     def state(self) -> State:
         """What the controller does now."""
@@ -620,6 +643,9 @@ class HandoverController:
             self._joints_received_s = None
             self.reset("time jumped back")
             return None
+        if self._state is State.IDLE and self._scheduled_start_s is not None \
+                and now >= self._scheduled_start_s:
+            self._start_as_scheduled(now)
         if self._state is State.IDLE:
             return None
         late = last is not None and now - last > LATE_PERIODS * self._period_s
@@ -673,6 +699,15 @@ class HandoverController:
             velocity=np.asarray(self._setpoint_v, dtype=float),
             orientation=self._quaternion,
         )
+
+    def _start_as_scheduled(self, now: float) -> None:
+        at = self._scheduled_start_s
+        ok, message = self.start(now, f"scheduled at {at:.3f} s")
+        if ok:
+            self._scheduled_start_s, self._schedule_refusal = None, ""
+        elif message != self._schedule_refusal:
+            self._schedule_refusal = message
+            self._emit("warning", f"scheduled start refused: {message} (tried again each cycle)")
 
     def _step_motion(
         self, dt: float, now: float

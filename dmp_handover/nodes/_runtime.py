@@ -24,7 +24,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -172,10 +172,33 @@ def _wants_help(argv: Sequence[str]) -> bool:
     return any(a in ("-h", "--help") for a in before)
 
 
+def events_executor(context: Any = None) -> Any:
+    """rclpy's EventsExecutor (``rclpy.experimental``) of ``context`` (default: rclpy's).
+
+    Every node executable spins in one: it dispatches from C++ what the
+    ``SingleThreadedExecutor`` dispatches by building a wait set in Python for every callback
+    (about 0.3 ms each, which a 500 Hz control loop, a 500 Hz driver and a ``/clock`` of the
+    same rate cannot afford on two cores: ``docs/performance.md``). Its constructor calls
+    ``faulthandler.enable()``, which needs a real file behind ``sys.stderr``: under a captured
+    stderr (pytest) the process's original stderr is lent to it for the call.
+    """
+    from rclpy.experimental import EventsExecutor
+
+    captured = sys.stderr
+    try:
+        captured.fileno()
+    except (AttributeError, OSError, ValueError):
+        sys.stderr = sys.__stderr__
+    try:
+        return EventsExecutor(context=context)
+    finally:
+        sys.stderr = captured
+
+
 def run_node(
     node_factory: Callable[..., Node],
     args: Sequence[str] | None = None,
-    executor_factory: Callable[[], Any] = SingleThreadedExecutor,
+    executor_factory: Callable[[], Any] = events_executor,
 ) -> int:
     """Initialise rclpy, spin one node until SIGINT/SIGTERM or shutdown, and clean up.
 

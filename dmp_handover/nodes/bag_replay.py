@@ -49,6 +49,7 @@ does not); the bag is opened once for its topics and the first pass.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Iterator
@@ -118,6 +119,17 @@ PARAMETERS = (
         low=0.001,
         high=1.0,
         read_only=True,
+    ),
+    ParameterSpec(
+        "max_clock_step_s",
+        0.0,
+        "real-time mode: the most /clock advances per publication, s; behind the wall clock "
+        "after a stall of this machine, the replay catches up by at most this much per "
+        "clock_period_s instead of jumping (a node on simulated time then never sees its "
+        "inputs go stale in a jump); 0 = no bound: /clock follows the wall clock, as ros2 bag "
+        "play --clock does",
+        low=0.0,
+        high=10.0,
     ),
     ParameterSpec(
         "delay_s",
@@ -204,6 +216,8 @@ PARAMETERS = (
 )
 _PARAMETER_NAMES = {spec.name for spec in PARAMETERS}
 _CLOCK_TOPIC = "/clock"
+#: Real time, before playing: the ROS graph is asked whether everyone is up this often (s).
+DISCOVERY_POLL_S = 0.05
 #: Topics every node has (or every node on simulated time): not the sign that a node is up.
 _COMMON_TOPICS = frozenset({"/rosout", "/parameter_events", _CLOCK_TOPIC})
 _BAG_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -382,11 +396,13 @@ class BagReplay(Node):
         self._sync_subscription = None
         self._last_step_wall = 0.0  # wall time of the last synced step; 0 = none yet
         self._clock_period_s = float(values["clock_period_s"])
+        self._max_clock_step_ns = round(float(values["max_clock_step_s"]) * 1e9)
         self._delay_s = float(values["delay_s"])
         self._clock_subscribers = int(values["clock_subscribers"])
         self._wait_for_nodes = [n for n in values["wait_for_nodes"] if n]
         self._settle_s = float(values["settle_s"])
         self._settled: tuple[tuple[int, ...], float] | None = None  # (counts, since: monotonic)
+        self._last_discovery_poll = -math.inf  # monotonic s of the last graph query
         self._playing_started = False  # real time: past the delay and the discovery wait
         self._discovery_timeout_s = float(values["discovery_timeout_s"])
         self._exit_when_done = bool(values["exit_when_done"])
@@ -559,6 +575,7 @@ class BagReplay(Node):
                     self._publish_time(self.sim_time_ns)  # the clock holds the start meanwhile
                     return
                 self._playing_started = True
+                self.get_logger().info(f"started playing at x{self._rate:g} real time")
             self._real_time_tick()
         elif not self._sync_topic:
             self.step()
@@ -622,7 +639,16 @@ class BagReplay(Node):
         return len([t for t in topics if t not in _COMMON_TOPICS])
 
     def _subscribers_ready(self, waited_s: float) -> bool:
-        """Real time: whether playing may start, ``waited_s`` into the discovery wait."""
+        """Real time: whether playing may start, ``waited_s`` into the discovery wait.
+
+        The ROS graph is asked every :data:`DISCOVERY_POLL_S` at most (a query of it costs
+        about 0.7 ms: every timer period would take a third of a core from the nodes that are
+        starting up); ``/clock`` holds the start meanwhile at the timer's rate.
+        """
+        now = time.monotonic()
+        if now - self._last_discovery_poll < DISCOVERY_POLL_S:
+            return False
+        self._last_discovery_poll = now
         missing = self._waiting_for()
         if not missing:
             return True
@@ -655,6 +681,8 @@ class BagReplay(Node):
                 self.loop_count += 1
                 self._anchor = (now, self.sim_time_ns)
                 target = self.sim_time_ns
+            if 0 < self._max_clock_step_ns < target - self.sim_time_ns:
+                target = self.sim_time_ns + self._max_clock_step_ns  # behind: catching up
             self._publish_until(target)
             self._publish_time(target)
             if self._pending is None and not self._loop:
@@ -700,6 +728,8 @@ class BagReplay(Node):
                     self._clock_step_ns = round(float(p.value) * 1e9)
                 elif p.name == "publish_clock":
                     self._publish_clock = bool(p.value)
+                elif p.name == "max_clock_step_s":
+                    self._max_clock_step_ns = round(float(p.value) * 1e9)
                 elif p.name == "sync_timeout_s":
                     self._sync_timeout_s = float(p.value)
         return SetParametersResult(successful=True)

@@ -202,6 +202,13 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "start a motion when the partner's hand starts moving toward the robot (onset)",
     ),
     ParameterSpec(
+        "start_time_s", 0.0,
+        "start a motion at this node-clock time (s since the clock's epoch: the recording's "
+        "time under use_sim_time), once, as dmp/start would at that cycle but without a "
+        "service call's latency (a refused start is tried again each cycle); 0: none. Set it "
+        "again to arm it again", 0.0, 1.0e10,
+    ),
+    ParameterSpec(
         "onset_speed_mps", _DEFAULTS.onset_speed_mps,
         "onset: hand speed toward the robot above which it counts as moving (m/s)", 0.01, 5.0,
     ),
@@ -404,6 +411,9 @@ class DmpNode(Node):
         self.create_service(Trigger, "dmp/start", self._on_start)
         self.create_service(Trigger, "dmp/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # start_time_s, as the clock's ns: armed on the controller at the next tick, once the
+        # controller's epoch (the first time the node's clock reads) is known
+        self._start_at_ns: int | None = self._start_ns(self._params["start_time_s"])
         self._control_timer = self.create_timer(self._period_s, self._on_control_tick)
         self.create_timer(1.0 / float(self._params["marker_rate_hz"]), self._on_marker_tick)
         dmp = self._controller.dmp
@@ -469,7 +479,16 @@ class DmpNode(Node):
         if not ok:
             return SetParametersResult(successful=False, reason=reason)
         self._params = new
+        if "start_time_s" in changed:  # armed (or disarmed: 0) even if set to the same value
+            self._start_at_ns = self._start_ns(changed["start_time_s"])
+            if self._start_at_ns is None:
+                self._controller.schedule_start(None)
         return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _start_ns(start_time_s: float) -> int | None:
+        """``start_time_s`` as the clock's ns (None: 0, no scheduled start)."""
+        return round(float(start_time_s) * 1e9) if start_time_s > 0.0 else None
 
     @property
     def controller(self) -> HandoverController:
@@ -681,7 +700,11 @@ class DmpNode(Node):
     # ------------------------------------------------------------------ control loop
     def _on_control_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
-        setpoint = self._controller.tick(self.controller_seconds(now_ns))
+        now = self.controller_seconds(now_ns)
+        if self._start_at_ns is not None and now_ns > 0:
+            self._controller.schedule_start(self.controller_seconds(self._start_at_ns))
+            self._start_at_ns = None
+        setpoint = self._controller.tick(now)
         self._cycles.record(now_ns)
         self._log_events()
         if setpoint is not None:
@@ -756,8 +779,4 @@ class DmpNode(Node):
 
 def main(args=None) -> int:
     """Run dmp_node alone (``ros2 run dmp_handover dmp_node``)."""
-    # rclpy's EventsExecutor holds 500 Hz where the SingleThreadedExecutor's wait set does not
-    # (dmp-handover bench: 500 vs 444 Hz, 0.6 vs 4.8 % late cycles on a loaded 2-core machine)
-    from rclpy.experimental import EventsExecutor
-
-    return run_node(DmpNode, args, executor_factory=EventsExecutor)
+    return run_node(DmpNode, args)  # in rclpy's EventsExecutor, as every node executable

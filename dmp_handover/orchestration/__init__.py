@@ -57,7 +57,7 @@ from dmp_handover.orchestration.dispatch import (
 )
 from dmp_handover.orchestration.graph import Graph, build_graph
 from dmp_handover.orchestration.processes import STOP_TIMEOUT_S, ProcessGraph, executable_path
-from dmp_handover.orchestration.realtime import READY_TOPICS, START_GRACE_S
+from dmp_handover.orchestration.realtime import READY_TOPICS
 from dmp_handover.orchestration.results import RobotRun, format_demo_metrics, read_robot_run
 
 __all__ = [
@@ -66,7 +66,6 @@ __all__ = [
     "MAX_CALLBACKS_PER_IDLE",
     "NODE_MODULES",
     "READY_TOPICS",
-    "START_GRACE_S",
     "STOP_TIMEOUT_S",
     "DemoResult",
     "DemoSetup",

@@ -177,6 +177,12 @@ def _typed(value: Any, default: Any) -> Any:
     return value
 
 
+#: The executable that publishes ``/clock``: the graph's ``use_sim_time`` is not given to it (as
+#: ``ros2 bag play --clock`` runs on the wall clock); on simulated time it would only take back
+#: every ``/clock`` message it sends, a callback per control period for nothing.
+CLOCK_SOURCE = "bag_replay"
+
+
 def node_parameters(
     name: str, entry: Mapping[str, Any], use_sim_time: bool, overrides: Mapping[str, Any] | None
 ) -> dict[str, Any]:
@@ -186,7 +192,7 @@ def node_parameters(
         values.update(params_from_file(path, name))
     values.update(_flatten(entry.get("parameters") or {}))
     values.update(_flatten(overrides or {}))
-    if use_sim_time:
+    if use_sim_time and entry.get("executable") != CLOCK_SOURCE:
         values.setdefault("use_sim_time", True)
     declared = declared_defaults(str(entry["module"])) or {}
     return {k: _typed(v, declared.get(k)) for k, v in values.items()}

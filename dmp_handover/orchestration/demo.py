@@ -136,8 +136,13 @@ def _demo_overrides(setup: DemoSetup, out_dir: Path, demo_cfg: Mapping[str, Any]
     if mode == "deterministic":
         replay = {"deterministic": True, "autoplay": False, "delay_s": 0.0,
                   "clock_step": float(demo_cfg.get("clock_step_s", 0.002))}  # fmt: skip
-    else:  # real time: /clock every millisecond so that a 500 Hz timer on it can keep its rate
-        replay = {"deterministic": False, "autoplay": True, "rate": 1.0, "clock_period_s": 0.001,
+    else:  # real time: /clock every control period (2 ms), what a 500 Hz timer on it needs to
+        # keep its rate; a faster clock only costs every node on simulated time a callback more
+        period = float(demo_cfg.get("clock_step_s", 0.002))
+        # after a stall of the machine the recording catches up at twice its speed at most,
+        # so that a node on simulated time sees the same clock steps whatever the stall
+        replay = {"deterministic": False, "autoplay": True, "rate": 1.0,
+                  "clock_period_s": period, "max_clock_step_s": 2.0 * period,
                   "delay_s": float(demo_cfg.get("realtime_delay_s", 1.0))}  # fmt: skip
     return {
         "bag_replay": {"bag": str(setup.bag), "loop": False, **replay},
@@ -187,7 +192,7 @@ def run_demo(
     mode : str
         ``deterministic`` (default: simulated time stepped, independent of the machine's
         speed) or ``realtime`` (the recording played at its own speed, ``/clock`` every
-        millisecond: measures the control rate the node holds on this machine).
+        control period: measures the control rate the node holds on this machine).
     progress, figures, quiet : bool
         Progress bar on stderr; write the figures; do not print the metrics.
     dispatch : str
@@ -259,6 +264,7 @@ def run_demo(
             "dmp_period_max_s": stats["period_max_s"],
             "dmp_cycles": stats["cycles"],
             "dmp_late_cycles": stats["late_cycles"],
+            **({"cpu_share": stats["cpu_share"]} if "cpu_share" in stats else {}),
             "start": demo_cfg.get("start", "receiver_onset"),
             "camera_from": setup.camera_from,
             "initial_ik_error_m": setup.initial_error_m,

@@ -17,6 +17,9 @@ import yaml
 from dmp_handover.errors import InputError
 
 STOP_TIMEOUT_S = 10.0
+#: Set (to anything but empty) to run every node process under ``cProfile``: each writes
+#: ``<workdir>/<node>.prof`` when it ends (``python -m pstats`` reads it).
+PROFILE_ENV = "DMP_HANDOVER_PROFILE"
 
 
 def executable_path(executable: str) -> Path:
@@ -65,6 +68,19 @@ class ProcessGraph:
         """Node name -> whether its process is still running."""
         return {name: p.poll() is None for name, p in self.processes.items()}
 
+    def cpu_seconds(self) -> dict[str, float | None]:
+        """Node name -> CPU time (user + system, s) its process has used so far; None where the
+        process has ended or the system does not say (read from ``/proc/PID/stat``, Linux)."""
+        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        used: dict[str, float | None] = {}
+        for name, process in self.processes.items():
+            try:
+                fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                used[name] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+            except (OSError, IndexError, ValueError):
+                used[name] = None
+        return used
+
     def spin_for(self, seconds: float) -> None:
         """Let the processes run for ``seconds``; raise if one of them ends meanwhile."""
         deadline = time.monotonic() + float(seconds)
@@ -103,6 +119,9 @@ def process_command(name: str, entry: Mapping[str, Any], parameters: Mapping[str
     params_file.write_text(yaml.safe_dump({name: {"ros__parameters": dict(parameters)}}))
     command = [str(executable_path(entry["executable"])), "--ros-args", "-r", f"__node:={name}",
                "--params-file", str(params_file)]  # fmt: skip
+    if os.environ.get(PROFILE_ENV):  # each node under cProfile: WORKDIR/<node>.prof at its exit
+        command = [sys.executable, "-m", "cProfile", "-o", str(workdir / f"{name}.prof"),
+                   *command]  # fmt: skip
     for source, target in entry["remappings"].items():
         command += ["-r", f"{source}:={target}"]
     return command

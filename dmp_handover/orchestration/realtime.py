@@ -17,97 +17,109 @@ _RATE_LINE = re.compile(
 )
 
 
-#: Real-time demo: how long (s of the recording) past the receiver's onset dmp/start may be
-#: asked again when it is refused (an input of a node on a loaded machine not fresh yet).
-START_GRACE_S = 1.0
-
-
 def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     """Real-time mode: one process per node, the recording played at its own speed.
 
-    This process only watches ``/clock`` (to call ``dmp/start`` at the receiver's onset and to
-    know when the recording is over); the control rate is read from dmp_node's log.
+    With ``start: receiver_onset`` dmp_node gets the receiver's onset as its ``start_time_s``
+    (the motion starts at the first control cycle at or after it, on the node's own clock, as
+    the deterministic demo's ``dmp/start`` at that step does); with ``auto`` its onset
+    detection starts it. This process only waits for the nodes to come up, then for
+    ``bag_replay`` to end after the recording; it takes no ``/clock`` (a callback per control
+    period for nothing). The control rate is read from dmp_node's log.
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from rosgraph_msgs.msg import Clock
-    from std_srvs.srv import Trigger
 
     from dmp_handover.nodes.bag_replay import bag_topics
     from dmp_handover.nodes.dmp_node import configured_dmp, formulation_label
 
     if not setup.has_skeleton:
         raise InputError(f"{setup.bag}: real-time mode needs the skeleton topic")
+    overrides = {name: dict(values) for name, values in overrides.items()}
+    if demo_cfg.get("start", "receiver_onset") == "receiver_onset":
+        start_ns = setup.first_ns + round(setup.receiver_onset_s * 1e9)
+        overrides.setdefault("dmp_node", {})["start_time_s"] = start_ns * 1e-9
     dmp = configured_dmp(node_parameters("dmp_node", cfg["nodes"]["dmp_node"], False,
                                          overrides.get("dmp_node")))  # fmt: skip
     _topics, _first, last_ns = bag_topics(setup.bag)
-    start_ns = (
-        setup.first_ns + round(setup.receiver_onset_s * 1e9)
-        if demo_cfg.get("start", "receiver_onset") == "receiver_onset" else None
-    )  # fmt: skip
     context = Context()
     rclpy.init(context=context)
     watcher = Node("demo_watcher", context=context)
-    now_ns = [0]
-    watcher.create_subscription(Clock, "/clock", lambda m: now_ns.__setitem__(
-        0, m.clock.sec * 1_000_000_000 + m.clock.nanosec), 10)  # fmt: skip
-    client = watcher.create_client(Trigger, "dmp/start")
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(watcher)
     logs = out_dir / "logs"
     # The replay starts last, once every other node is up: otherwise the start of the
     # recording would play to nodes still importing their libraries.
     graphs = [build_graph(cfg, overrides=overrides, processes=True, workdir=logs,
                           nodes=[n for n in names if n != "bag_replay"])]  # fmt: skip
     timeout_s = float(demo_cfg.get("discovery_timeout_s", 10.0)) + 50.0  # start-up, loaded CPUs
-    future = None
     try:
         _wait_for_nodes(watcher, graphs[0], cfg, timeout_s)
-        # the recording plays once every node on simulated time (and this watcher) has
-        # matched /clock: a node discovered late would miss the start (on a loaded machine a
-        # driver that had no clock yet at the receiver's onset had published no joint state)
+        # the recording plays once every node on simulated time has matched /clock: a node
+        # discovered late would miss the start (on a loaded machine a driver that had no clock
+        # yet at the receiver's onset had published no joint state)
         replay = dict(overrides.get("bag_replay", {}))
-        replay["clock_subscribers"] = len([n for n in names if n != "bag_replay"]) + 1
+        replay["clock_subscribers"] = len([n for n in names if n != "bag_replay"])
         replay.setdefault("discovery_timeout_s", timeout_s)
+        replay["exit_when_done"] = True
         graphs.append(build_graph(cfg, overrides={**overrides, "bag_replay": replay},
                                   processes=True, workdir=logs, nodes=["bag_replay"]))  # fmt: skip
-        deadline = time.monotonic() + timeout_s + (last_ns - setup.first_ns) * 1e-9
-        started = start_ns is None
-        refusal = ""
-        while now_ns[0] < last_ns or not started:
-            if time.monotonic() > deadline or not all(
-                alive for g in graphs for alive in g.running().values()
-            ):
+        replay_process = graphs[1].processes["bag_replay"]
+        deadline = time.monotonic() + 2 * timeout_s + (last_ns - setup.first_ns) * 1e-9
+        cpu_before = wall_before = None
+        while replay_process.poll() is None:  # bag_replay ends after the recording
+            if time.monotonic() > deadline or not all(graphs[0].running().values()):
                 raise RuntimeError(f"real-time demo did not complete (logs in {logs})")
-            executor.spin_once(timeout_sec=0.01)
-            if started or now_ns[0] < start_ns:
-                continue
-            if future is None:
-                future = client.call_async(Trigger.Request())
-            elif future.done():
-                reply = future.result()
-                started, refusal, future = reply.success, reply.message, None
-                # refused because an input is not fresh yet (a node of a loaded machine a
-                # little late): ask again until START_GRACE_S of recording past the onset
-                if not started and now_ns[0] > start_ns + START_GRACE_S * 1e9:
-                    raise RuntimeError(f"dmp/start refused at the receiver's onset: {refusal}")
+            if cpu_before is None and _playing(graphs[1].logs["bag_replay"]):
+                cpu_before, wall_before = _cpu_seconds(graphs), time.monotonic()
+            time.sleep(0.02)
+        cpu_after, wall_after = _cpu_seconds(graphs), time.monotonic()
+        if replay_process.returncode != 0:
+            raise RuntimeError(f"bag_replay ended with status {replay_process.returncode} "
+                               f"(logs in {logs})")  # fmt: skip
     finally:
         for g in reversed(graphs):
             g.shutdown()
-        executor.shutdown()
         watcher.destroy_node()
         rclpy.shutdown(context=context)
     graph = graphs[0]
-    found = _RATE_LINE.findall(graph.logs["dmp_node"].read_text())
+    text = graph.logs["dmp_node"].read_text()
+    found = _RATE_LINE.findall(text)
     if not found:
-        raise RuntimeError(f"dmp_node logged no control-loop statistics ({graph.logs['dmp_node']})")
+        refused = _REFUSED.findall(text)
+        detail = f": the start was refused ({refused[-1]})" if refused else ""
+        raise RuntimeError(
+            f"dmp_node logged no control-loop statistics{detail} ({graph.logs['dmp_node']})"
+        )
     cycles, rate, wall, p99, peak, late = found[-1]
     stats = {"cycles": int(cycles), "late_cycles": int(late), "rate_node_clock_hz": float(rate),
              "rate_wall_clock_hz": float(wall), "period_p99_s": float(p99) * 1e-3,
              "period_max_s": float(peak) * 1e-3}  # fmt: skip
+    if cpu_before is not None and wall_after > wall_before:
+        stats["cpu_share"] = {
+            name: round((cpu_after[name] - cpu_before[name]) / (wall_after - wall_before), 3)
+            for name in cpu_after
+            if cpu_after.get(name) is not None and cpu_before.get(name) is not None
+        }
     return stats, dmp, formulation_label(dmp)
+
+
+_REFUSED = re.compile(r"scheduled start refused: (.*)")
+
+
+def _playing(log) -> bool:
+    """Whether bag_replay's log says it has begun playing (after the discovery wait)."""
+    try:
+        return "started playing" in log.read_text()
+    except OSError:
+        return False
+
+
+def _cpu_seconds(graphs: list[ProcessGraph]) -> dict[str, float | None]:
+    """Node name -> CPU seconds used by its process so far, over every graph."""
+    used: dict[str, float | None] = {}
+    for graph in graphs:
+        used.update(graph.cpu_seconds())
+    return used
 
 
 #: A topic each node creates at the end of its constructor (docs/ros_graph.md): once the

@@ -491,26 +491,15 @@ def in_process_executor(context: Any, kind: str = "single_threaded") -> Any:
     """An rclpy executor of ``context``: ``single_threaded`` or ``events`` (rclpy's
     experimental EventsExecutor).
 
-    The EventsExecutor's constructor calls ``faulthandler.enable()``, which needs a real file
-    behind ``sys.stderr``: under a captured stderr (pytest) that raises
-    ``UnsupportedOperation``, so the process's original stderr is lent to it for the call.
+    The EventsExecutor is built by :func:`dmp_handover.nodes._runtime.events_executor` (the
+    node executables' own), which works under a captured stderr too.
     """
-    import sys
-
     if kind == "single_threaded":
         from rclpy.executors import SingleThreadedExecutor
 
         return SingleThreadedExecutor(context=context)
     if kind != "events":
         raise ValueError(f"executor must be one of {EXECUTORS}, got {kind!r}")
-    from rclpy.experimental import EventsExecutor
+    from dmp_handover.nodes._runtime import events_executor
 
-    captured = sys.stderr
-    try:
-        captured.fileno()
-    except (AttributeError, OSError, ValueError):
-        sys.stderr = sys.__stderr__
-    try:
-        return EventsExecutor(context=context)
-    finally:
-        sys.stderr = captured
+    return events_executor(context)

@@ -1,0 +1,161 @@
+"""The real-time demo against the deterministic one, recording by recording.
+
+``dmp-handover demo --realtime`` runs one process per node on the wall clock (``/clock`` from
+``bag_replay`` every control period); ``dmp-handover demo`` steps simulated time and runs every
+callback before the next step. The robot should not notice the difference: for each recording
+and start mode (``receiver_onset``: ``dmp/start`` called at the recorded receiver's onset;
+``auto``: dmp_node's own onset detection) this module runs both and compares
+
+- the final error at the exchange time (tool to the goal: the giver's hand plus the exchange
+  offset, ``docs/metrics.md``), within :data:`FINAL_ERROR_TOLERANCE_M`;
+- the time to goal, within :data:`TIME_TO_GOAL_TOLERANCE_S` (both "never" agrees);
+- the motion's start (the first setpoint's stamp; with ``auto`` the onset detected live),
+  within :data:`START_TOLERANCE_S`;
+
+and reports the real-time run's control rate, its late cycles and each node's CPU share.
+``python tools/bench_realtime.py`` prints the table (``docs/performance.md``). The real-time
+figures depend on the machine and its load: the table says the load it was measured at.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+#: Agreement asked of the real-time demo with the deterministic one on the same recording.
+FINAL_ERROR_TOLERANCE_M = 0.01
+TIME_TO_GOAL_TOLERANCE_S = 0.05
+START_TOLERANCE_S = 0.05
+
+START_MODES = ("receiver_onset", "auto")
+
+
+def bundled_recordings(root: Path | None = None) -> list[Path]:
+    """Every bundled recording: the synthetic ``bags/handover_*`` and the real ``bags/kth/*``."""
+    from dmp_handover.recordings import default_demo_bag
+
+    root = Path(root) if root is not None else Path(default_demo_bag()).parents[1]
+    found = sorted(p.parent for p in root.glob("handover_*/metadata.yaml"))
+    found += sorted(p.parent for p in (root / "kth").glob("*/metadata.yaml"))
+    return found
+
+
+def _run(bag: Path, start: str, mode: str, out: Path) -> dict[str, Any]:
+    from dmp_handover.orchestration import run_demo
+
+    result = run_demo(bag=bag, out_dir=out, start=start, mode=mode, progress=False,
+                      figures=False, quiet=True)  # fmt: skip
+    return result.metrics["results"][0]
+
+
+def _difference(a: float | None, b: float | None) -> float | None:
+    """|a - b|; 0 when both are None (both never), None when only one is."""
+    if a is None and b is None:
+        return 0.0
+    if a is None or b is None:
+        return None
+    return abs(float(a) - float(b))
+
+
+def compare(bag: Path, start: str, workdir: Path) -> dict[str, Any]:
+    """Run the deterministic and the real-time demo on ``bag`` with ``start``; one row.
+
+    A real-time run that fails (a node that could not start, a refused ``dmp/start``) is a row
+    with its ``error`` and no agreement, not an exception: the table goes on.
+    """
+    name = f"{Path(bag).name}_{start}"
+    det = _run(Path(bag), start, "deterministic", workdir / f"{name}_det")
+    row: dict[str, Any] = {"bag": str(bag), "start": start, "deterministic": det}
+    try:
+        rt = _run(Path(bag), start, "realtime", workdir / f"{name}_rt")
+    except RuntimeError as exc:
+        row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
+        return row
+    row["realtime"] = rt
+    diffs = {
+        "final_error_m": _difference(det["final_error_m"], rt["final_error_m"]),
+        "time_to_goal_s": _difference(det["time_to_goal_s"], rt["time_to_goal_s"]),
+        "motion_start_s": _difference(det["motion_start_s"], rt["motion_start_s"]),
+    }
+    row["differences"] = diffs
+    bounds = {"final_error_m": FINAL_ERROR_TOLERANCE_M,
+              "time_to_goal_s": TIME_TO_GOAL_TOLERANCE_S, "motion_start_s": START_TOLERANCE_S}
+    row["agrees"] = all(d is not None and d <= bounds[k] for k, d in diffs.items())
+    return row
+
+
+def run_comparison(
+    bags: Iterable[Path] | None = None,
+    starts: Sequence[str] = START_MODES,
+    workdir: Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """:func:`compare` over ``bags`` (default: :func:`bundled_recordings`) and ``starts``."""
+    for start in starts:
+        if start not in START_MODES:
+            raise ValueError(f"start: expected one of {', '.join(START_MODES)}, got {start!r}")
+    bags = list(bags) if bags is not None else bundled_recordings()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    load_before = os.getloadavg()[0]
+    started = time.perf_counter()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="dmp_rt_") as tmp:
+        base = Path(workdir) if workdir is not None else Path(tmp)
+        jobs = [(bag, start) for bag in bags for start in starts]
+        if progress:
+            from tqdm import tqdm
+
+            jobs = tqdm(jobs, desc="real time vs deterministic", unit="run")
+        for bag, start in jobs:
+            rows.append(compare(Path(bag), start, base))
+    return {"rows": rows, "load_before": load_before, "load_after": os.getloadavg()[0],
+            "cpus": os.cpu_count(), "wall_s": time.perf_counter() - started}  # fmt: skip
+
+
+def _cm(value: float | None) -> str:
+    return "never" if value is None else f"{value * 100:.2f}"
+
+
+def _s(value: float | None) -> str:
+    return "never" if value is None else f"{value:.3f}"
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The comparison as a Markdown table, with the machine's load."""
+    lines = [
+        f"Real-time demo against the deterministic demo ({report['cpus']} CPUs, load average "
+        f"{report['load_before']:.1f} before, {report['load_after']:.1f} after, "
+        f"{report['wall_s']:.0f} s). Tolerances: final error {FINAL_ERROR_TOLERANCE_M * 100:g} "
+        f"cm, time to goal {TIME_TO_GOAL_TOLERANCE_S * 1e3:g} ms, start "
+        f"{START_TOLERANCE_S * 1e3:g} ms.",
+        "",
+        "| recording | start | final error det / rt (cm) | time to goal det / rt (s) | "
+        "start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in report["rows"]:
+        det, rt = row["deterministic"], row["realtime"]
+        name = Path(row["bag"]).name
+        if rt is None:
+            lines.append(
+                f"| {name} | {row['start']} | {_cm(det['final_error_m'])} / - | "
+                f"{_s(det['time_to_goal_s'])} / - | {_s(det['motion_start_s'])} / - | - | - | "
+                f"no: {row['error'][:80]} |"
+            )
+            continue
+        late = rt["dmp_late_cycles"] / max(1, rt["dmp_cycles"])
+        cpu = ", ".join(f"{k} {v:.0%}" for k, v in sorted(rt.get("cpu_share", {}).items()))
+        lines.append(
+            f"| {name} | {row['start']} | {_cm(det['final_error_m'])} / "
+            f"{_cm(rt['final_error_m'])} | {_s(det['time_to_goal_s'])} / "
+            f"{_s(rt['time_to_goal_s'])} | {_s(det['motion_start_s'])} / "
+            f"{_s(rt['motion_start_s'])} | {rt['dmp_rate_hz']:.0f}, {late:.1%} | {cpu} | "
+            f"{'yes' if row['agrees'] else 'no'} |"
+        )
+    agreed = sum(r["agrees"] for r in report["rows"])
+    lines += ["", f"{agreed} of {len(report['rows'])} runs agree within the tolerances."]
+    return "\n".join(lines)

@@ -1,0 +1,40 @@
+#!/usr/bin/env python3
+"""Print the table of ``dmp-handover demo --realtime`` against the deterministic demo.
+
+Usage: ``python tools/bench_realtime.py [BAG ...] [--start receiver_onset|auto|both]
+[--json FILE]`` (default: every bundled recording, both start modes; about 30 s per recording
+and start mode). See :mod:`dmp_handover.benchmarks.realtime` for what is compared; the table
+says the machine's load: the real-time runs are on the wall clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+def main() -> int:
+    from dmp_handover.benchmarks.realtime import START_MODES, format_table, run_comparison
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("bags", nargs="*", type=Path, help="recordings (default: all bundled)")
+    parser.add_argument("--start", choices=[*START_MODES, "both"], default="both")
+    parser.add_argument("--json", type=Path, help="also write the rows as JSON")
+    parser.add_argument("--workdir", type=Path,
+                        help="keep each run's output (logs, bags) here (default: a temporary one)")
+    args = parser.parse_args()
+    starts = START_MODES if args.start == "both" else (args.start,)
+    report = run_comparison(args.bags or None, starts, workdir=args.workdir)
+    print(format_table(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2, default=str))
+    return 0 if all(r["agrees"] for r in report["rows"]) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
