@@ -116,6 +116,9 @@ def _cmd_params(args: argparse.Namespace) -> int:
     paths = write_parameter_files(Path(args.bag), Path(args.out))
     for path in paths:  # bag_replay last: the order in which to start the nodes
         print(f"{path.stem} --ros-args --params-file {path}")
+    for line in paths[0].read_text().splitlines():
+        if "receiver starts moving" in line:  # the header says when (start_time_s)
+            print(line)
     return 0
 
 
