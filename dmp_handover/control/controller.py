@@ -634,6 +634,8 @@ class HandoverController:
         """One control cycle at ``now``: the setpoint meant for ``now``, or None (nothing to
         send: idle, paused, or no time passed since the last setpoint)."""
         now = float(now)
+        if now == self._last_tick_s:  # the same clock reading again (a timer run twice): no
+            return None  # time passed, not a cycle
         last, self._last_tick_s = self._last_tick_s, now
         if last is not None and now < last:
             self.time_jumps += 1

@@ -414,6 +414,7 @@ class DmpNode(Node):
         # start_time_s, as the clock's ns: armed on the controller at the next tick, once the
         # controller's epoch (the first time the node's clock reads) is known
         self._start_at_ns: int | None = self._start_ns(self._params["start_time_s"])
+        self._last_tick_ns: int | None = None
         self._control_timer = self.create_timer(self._period_s, self._on_control_tick)
         self.create_timer(1.0 / float(self._params["marker_rate_hz"]), self._on_marker_tick)
         dmp = self._controller.dmp
@@ -700,6 +701,9 @@ class DmpNode(Node):
     # ------------------------------------------------------------------ control loop
     def _on_control_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        if now_ns == self._last_tick_ns:  # the timer run twice at one clock reading (the
+            return  # EventsExecutor on simulated time): no time passed, no cycle
+        self._last_tick_ns = now_ns
         now = self.controller_seconds(now_ns)
         if self._start_at_ns is not None and now_ns > 0:
             self._controller.schedule_start(self.controller_seconds(self._start_at_ns))
