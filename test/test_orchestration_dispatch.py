@@ -342,6 +342,64 @@ def test_serialize_cdr_gives_the_bytes_dds_delivers(ros_context, make):
     assert oversized >= 3  # the cases include what rclpy mis-sizes (else this tests nothing)
 
 
+def test_typed_copies_equal_the_cdr_round_trip_and_are_independent(make):
+    """Each typed subscriber gets what DDS would deliver (the CDR round trip), whether the
+    copy is made from the fields or, for a value of another type than the field's own (an int
+    in a double, a numpy scalar), by the round trip itself; refilling the published object
+    afterwards, in place included, changes no copy."""
+    import numpy as np
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import ColorRGBA
+
+    from dmp_handover.orchestration.copying import NotCanonical, message_copier
+
+    copied = 0
+    for msg in _cdr_cases():
+        copy = message_copier(type(msg))
+        try:
+            made = copy(msg)
+        except NotCanonical:  # the non-ASCII string: the round trip encodes it
+            assert isinstance(msg, String) and not msg.data.isascii()
+            continue
+        assert made == deserialize_message(serialize_cdr(msg), type(msg)), msg
+        copied += 1
+    assert copied == len(_cdr_cases()) - 1
+    assert message_copier(ColorRGBA)(ColorRGBA(r=0.1)).r == np.float32(0.1)  # single precision
+    odd = PoseStamped()
+    odd.pose.orientation.w = 1  # an int, which rclpy's conversion reads as a double's bits
+    odd_delivered = deserialize_message(serialize_cdr(odd), PoseStamped)
+    with pytest.raises(NotCanonical):
+        message_copier(PoseStamped)(odd)
+
+    got = []
+    dispatcher = DirectDispatcher()
+    pub_node, sub_node = make("pub", dispatcher), make("sub", dispatcher)
+    joints = pub_node.create_publisher(JointState, "j", RELIABLE)
+    poses = pub_node.create_publisher(PoseStamped, "p", RELIABLE)
+    for _ in range(2):
+        sub_node.create_subscription(JointState, "j", got.append, RELIABLE)
+    sub_node.create_subscription(PoseStamped, "p", got.append, RELIABLE)
+    state = JointState(name=["a", "b"], position=[0.1, 0.2], velocity=[1.0, 2.0])
+    try:
+        joints.publish(state)
+        poses.publish(odd)
+        state.position[0] = 5.0  # in place: the published array itself
+        state.name.append("c")
+        odd.pose.position.x = np.float64(3.0)
+        poses.publish(odd)
+        dispatcher.spin_until_idle()
+    finally:
+        dispatcher.close()
+    first, second, pose, numpy_pose = got
+    expected = JointState(name=["a", "b"], position=[0.1, 0.2], velocity=[1.0, 2.0])
+    assert first == expected and second == expected and first is not second
+    assert first.position is not second.position
+    assert pose == odd_delivered  # as DDS delivers it, whatever rclpy makes of the int
+    assert type(numpy_pose.pose.position.x) is float and numpy_pose.pose.position.x == 3.0
+
+
 # ---------------------------------------------------------------------------------- the graph
 def _demo_like_overrides(tmp_path):
     from dmp_handover.recordings import bundled_recordings

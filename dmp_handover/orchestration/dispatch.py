@@ -31,6 +31,7 @@ from typing import Any
 
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration.cdr import exact_cdr
+from dmp_handover.orchestration.copying import NotCanonical, message_copier
 
 #: Bound on the callbacks one :meth:`Graph.spin_until_idle` may run (a graph that never goes
 #: idle, e.g. a zero-period timer, is a configuration error, reported instead of hanging).
@@ -146,10 +147,13 @@ class DirectDispatcher:
       message in the queue of every subscription of the nodes on the same topic, of the same
       type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
       subscription's history depth; nothing goes over DDS. A raw subscription gets the CDR
-      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`); a typed one its own copy
-      (those bytes deserialised), so a publisher may refill its message object after
-      ``publish`` as rclpy allows; the nodes' time sources get ``/clock`` messages as they are
-      (they only read them). Bytes published (``bag_replay``) are deserialised for typed
+      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`); a typed one its own copy,
+      made at ``publish``, so a publisher may refill its message object after ``publish`` as
+      rclpy allows. The copy is what those bytes deserialise to, made directly from the fields
+      (:func:`~dmp_handover.orchestration.copying.message_copier`, 10-20x cheaper than the CDR
+      round trip), or by the round trip where a field holds a value of another type than the
+      round trip gives back. The nodes' time sources get ``/clock`` messages as they are (they
+      only read them). Bytes published (``bag_replay``) are deserialised for typed
       subscriptions. After :meth:`close`, ``publish`` goes to DDS again.
     - **Services** are called with :meth:`call_service`. Clients, guard conditions and
       waitables (QoS events) of the nodes are not run, and a callback that takes message info
@@ -184,7 +188,8 @@ class DirectDispatcher:
         self._queues: dict[Any, deque] = {}
         # per node: (timers, ((subscription, its queue), ...))
         self._plan: tuple[tuple[tuple[Any, ...], tuple[tuple[Any, deque], ...]], ...] = ()
-        self._targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        # per publisher: (queue, raw, message type, trusted, copier) of each matched subscription
+        self._targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         self._serialize, self._deserialize = serialize_message, deserialize_message
         self._invalid_handle = InvalidHandle
         self._generation = 0  # tables rebuilt so many times
@@ -288,7 +293,7 @@ class DirectDispatcher:
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
             plan.append((tuple(node.timers), tuple(subscriptions)))
-        targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:
                 matched = []
@@ -299,7 +304,8 @@ class DirectDispatcher:
                     if compatible == QoSCompatibility.ERROR:
                         continue
                     trusted = isinstance(getattr(sub.callback, "__self__", None), TimeSource)
-                    matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted))
+                    copier = None if sub.raw or trusted else message_copier(sub.msg_type)
+                    matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted, copier))
                 targets[pub] = tuple(matched)
         self._queues, self._plan, self._targets = queues, tuple(plan), targets
 
@@ -310,10 +316,17 @@ class DirectDispatcher:
             data = msg
         else:  # as rclpy's Publisher.publish
             raise TypeError(f"Expected {pub.msg_type}, got {type(msg)}")
-        for queue, raw, msg_type, trusted in self._targets.get(pub, ()):
-            if trusted and data is None:
-                queue.append(msg)
-                continue
+        for queue, raw, msg_type, trusted, copier in self._targets.get(pub, ()):
+            if data is None and not raw:
+                if trusted:
+                    queue.append(msg)
+                    continue
+                if copier is not None:
+                    try:
+                        queue.append(copier(msg))  # what the bytes below deserialise to
+                        continue
+                    except NotCanonical:
+                        pass
             if data is None:  # the bytes DDS would carry: a snapshot of the message now
                 data = exact_cdr(self._serialize(msg), msg)
             queue.append(data if raw else self._deserialize(data, msg_type))
