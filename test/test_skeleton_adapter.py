@@ -10,6 +10,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from ros_helpers import HANG_GUARD_S, executable, sigint_after_log, spin_until
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import Marker, MarkerArray
@@ -146,11 +147,77 @@ def test_missing_bodies_and_bad_markers_publish_nothing_and_never_crash(ros):
     ]
     delete_all = MarkerArray(markers=[Marker(action=Marker.DELETEALL)])
     bad_messages.append(delete_all)
+    good = serialize_message(skeleton(body, 1.65))
+    bad_messages += [good[: len(good) // 2], b"\x00\x01\x00\x00", b"garbage!"]  # not CDR
     for msg in bad_messages:
         send(executor, probe, msg, expect_output=False)
     # still alive and tracking: a good message is published again
     out = send(executor, probe, skeleton(body, 1.7))
     assert out.header.stamp.sec == 1
+
+
+def _full_markers(rng, n):
+    """Markers with every field filled (sequences, texture, mesh, text), random actions."""
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import UVCoordinate
+
+    msg = MarkerArray()
+    for k in range(n):
+        m = Marker()
+        m.header.frame_id = ["depth_camera_link", "", "a/b\u00e9"][k % 3]
+        m.header.stamp.sec, m.header.stamp.nanosec = int(rng.integers(-5, 10**6)), k * 7919
+        m.ns, m.id, m.type = "x" * (k % 5), int(rng.integers(-(2**31), 2**31)), k % 11
+        m.action = [Marker.ADD, Marker.ADD, Marker.DELETE, Marker.DELETEALL][k % 4]
+        p, q = m.pose.position, m.pose.orientation
+        p.x, p.y, p.z, q.x, q.y, q.z, q.w = (float(v) for v in rng.normal(size=7))
+        m.scale.x, m.color.r, m.frame_locked = 0.1, 0.5, bool(k % 2)
+        m.points = [Point(x=float(v)) for v in rng.normal(size=k % 3)]
+        m.colors = [ColorRGBA(g=0.25)] * (k % 4)
+        m.texture_resource = "t" * (k % 6)
+        m.texture.header.frame_id, m.texture.format = "tex" * (k % 2), "png"[: k % 4]
+        m.texture.data = bytes(range(k % 9))
+        m.uv_coordinates = [UVCoordinate(u=0.5, v=0.25)] * (k % 3)
+        m.text, m.mesh_resource, m.mesh_file.filename = "hi" * (k % 3), "m" * (k % 2), "f"
+        m.mesh_file.data = bytes(k % 5)
+        m.mesh_use_embedded_materials = bool(k % 3)
+        msg.markers.append(m)
+    return msg
+
+
+def test_joint_markers_read_from_cdr_equal_rclpys_deserialisation():
+    """The fields the adapter uses, read from the bytes, equal rclpy's deserialised message,
+    in little- and big-endian CDR, whatever the other fields hold; bad bytes: ValueError."""
+    from dmp_handover.nodes._skeleton_cdr import read_joint_markers
+    from dmp_handover.orchestration import serialize_cdr
+    from dmp_handover.recordings.bag import jazzy_typestore
+
+    store = jazzy_typestore()
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 2, 7, 40):
+        msg = _full_markers(rng, n)
+        data = serialize_cdr(msg)
+        back = deserialize_message(data, MarkerArray)
+        expected = [
+            (m.id, m.header.frame_id, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+             (m.pose.position.x, m.pose.position.y, m.pose.position.z),
+             (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
+              m.pose.orientation.w))
+            for m in back.markers if m.action == Marker.ADD
+        ]  # fmt: skip
+        assert [tuple(j) for j in read_joint_markers(data)] == expected
+        assert [tuple(j) for j in read_joint_markers(serialize_message(msg))] == expected
+        typed = store.deserialize_cdr(data, "visualization_msgs/msg/MarkerArray")
+        big = store.serialize_cdr(typed, "visualization_msgs/msg/MarkerArray",
+                                  little_endian=False)  # fmt: skip
+        assert big[1] == 0  # big-endian encapsulation
+        assert [tuple(j) for j in read_joint_markers(big)] == expected
+        if n:
+            for cut in (5, len(data) // 2, len(data) - 2):
+                with pytest.raises(ValueError, match="body_tracking_data"):
+                    read_joint_markers(data[:cut])
+    with pytest.raises(ValueError, match="not a CDR"):
+        read_joint_markers(b"\x07\x01\x00\x00\x00\x00\x00\x00")
 
 
 def test_several_bodies_fixed_id_and_other_hand(ros):

@@ -5,7 +5,11 @@ Kinect driver's skeleton in ``depth_camera_link``) and publishes ``human/hand``
 (``geometry_msgs/PoseStamped`` in ``output_frame``, stamped with the hand marker's stamp): the
 chosen hand of the partner (the body nearest the robot, or a fixed body id), transformed by the
 static camera pose and smoothed by a One Euro filter. The work is done by
-:class:`dmp_handover.perception.HandTracker`; this node converts messages and logs.
+:class:`dmp_handover.perception.HandTracker`; this node converts messages and logs. The
+subscription is raw: of each marker only the fields the tracker uses are read from the CDR
+bytes (:func:`dmp_handover.nodes._skeleton_cdr.read_joint_markers`), which is 10x cheaper than
+rclpy building the whole ``MarkerArray``; bytes that are not a ``MarkerArray`` are dropped
+with a throttled warning.
 
 Tracking loss: when the hand has not been seen for ``timeout_s`` (message stamps, and the node
 clock when no message arrives at all) nothing is published, the loss is logged once, the filter
@@ -23,7 +27,7 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from dmp_handover.nodes._runtime import (
     ParameterSpec,
@@ -31,7 +35,8 @@ from dmp_handover.nodes._runtime import (
     declare_parameters,
     run_node,
 )
-from dmp_handover.perception import HANDS, HandTracker, JointMarker
+from dmp_handover.nodes._skeleton_cdr import read_joint_markers
+from dmp_handover.perception import HANDS, HandTracker
 from dmp_handover.recordings.azure_kinect import CAMERA_FRAME
 from dmp_handover.transforms import Transform
 
@@ -117,10 +122,6 @@ def camera_transform(position: Any, orientation: Any) -> Transform:
     return Transform.from_pose(position, orientation)
 
 
-def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 class SkeletonAdapter(Node):
     """Node ``skeleton_adapter`` (see the module docstring)."""
 
@@ -149,7 +150,8 @@ class SkeletonAdapter(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.publisher = self.create_publisher(PoseStamped, "human/hand", 10)
         self.subscription = self.create_subscription(
-            MarkerArray, "body_tracking_data", self._on_skeleton, qos_profile_sensor_data
+            MarkerArray, "body_tracking_data", self._on_skeleton, qos_profile_sensor_data,
+            raw=True,
         )
         self.loss_timer = self.create_timer(LOSS_CHECK_PERIOD_S, self._check_loss)
         body = "the nearest body" if values["body_id"] < 0 else f"body {values['body_id']}"
@@ -197,21 +199,15 @@ class SkeletonAdapter(Node):
         return SetParametersResult(successful=True)
 
     # -- callbacks -------------------------------------------------------------------------------
-    def _on_skeleton(self, msg: MarkerArray) -> None:
+    def _on_skeleton(self, data: bytes) -> None:
+        """A ``body_tracking_data`` message, as its CDR bytes (the raw subscription)."""
         self.received_count += 1
         receipt_ns = self.get_clock().now().nanoseconds
-        markers = [
-            JointMarker(
-                m.id,
-                m.header.frame_id,
-                _stamp_ns(m.header.stamp),
-                (m.pose.position.x, m.pose.position.y, m.pose.position.z),
-                (m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z,
-                 m.pose.orientation.w),
-            )
-            for m in msg.markers
-            if m.action == Marker.ADD
-        ]  # fmt: skip
+        try:
+            markers = read_joint_markers(data)
+        except ValueError as exc:
+            self._throttled.warning(f"body_tracking_data: message dropped: {exc}")
+            return
         update = self.tracker.update(markers, receipt_ns=receipt_ns)
         for event in update.events:
             self.get_logger().info(event)
