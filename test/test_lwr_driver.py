@@ -428,3 +428,45 @@ def test_follows_a_setpoint_stream_accelerating_at_the_planning_limit(rig):
     omega = 2 * math.pi * 10.0
     assert max(errors) < a * period / omega + a * period**2  # 0.27 mrad
     assert errors[-1] < 1e-6  # and it ends on the last setpoint
+
+
+def test_cycles_on_floats_equal_the_array_substeps_to_the_bit():
+    """``follow_cycles`` (the driver's catch-up on floats) gives the numbers of the array
+    sub-step of the model (:meth:`JointDynamics._substep` on :meth:`JointCommand.sample`),
+    bit for bit, for setpoints, streamed states and trajectories, at the limits included."""
+    rng = np.random.default_rng(0)
+    ready = KIN.ready_posture()
+    hits = 0
+    for trial in range(40):
+        q0 = np.clip(ready + rng.normal(0.0, 0.5, 7), KIN.lower, KIN.upper)
+        cycle_s = (0.001, 0.002, 0.004)[trial % 3]
+        args = (q0, KIN.lower, KIN.upper, KIN.velocity_limit, 2.0 * KIN.acceleration_limit,
+                cycle_s, float(rng.uniform(1.0, 40.0)), float(rng.uniform(0.3, 2.0)))  # fmt: skip
+        arrays, floats = JointDynamics(*args), JointDynamics(*args)
+        cycle_ns, t_ns = round(cycle_s * 1e9), 0
+        for _ in range(25):
+            kind = rng.integers(3)
+            target = np.clip(q0 + rng.normal(0.0, 1.0, 7), KIN.lower, KIN.upper)
+            if kind == 0:
+                command = JointCommand.setpoint(target)
+            elif kind == 1:
+                command = JointCommand.setpoint(target, rng.normal(0.0, 2.0, 7),
+                                                rng.normal(0.0, 20.0, 7),
+                                                t_ns + int(rng.integers(-3e6, 3e6)),
+                                                float(rng.uniform(0.001, 0.01)))  # fmt: skip
+            else:
+                knots = t_ns - 10_000_000 + np.sort(rng.choice(50_000_000, 4, replace=False))
+                command = JointCommand(knots, np.clip(q0 + rng.normal(0.0, 1.0, (4, 7)),
+                                                      KIN.lower, KIN.upper))  # fmt: skip
+            cycles = int(rng.integers(1, 6))
+            for k in range(cycles):  # the model's definition: array sub-steps
+                v_start, h_ns = arrays.v, arrays.cycle_s * 1e9 / arrays._substeps
+                for i in range(arrays._substeps):
+                    arrays._substep(*command.sample(t_ns + k * cycle_ns + round(i * h_ns)))
+                arrays.a = (arrays.v - v_start) / arrays.cycle_s
+            floats.follow_cycles(command, t_ns, cycles, cycle_ns)
+            t_ns += cycles * cycle_ns
+            for name in ("q", "v", "a"):
+                np.testing.assert_array_equal(getattr(floats, name), getattr(arrays, name))
+            hits += bool(np.any(np.abs(arrays.v) >= KIN.velocity_limit))
+    assert hits > 0  # the velocity limit was reached (the saturations are exercised)

@@ -12,6 +12,7 @@ Three pieces, used by the ``lwr_driver`` node:
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 
@@ -94,6 +95,41 @@ class JointCommand:
     def velocity(self) -> np.ndarray:
         """A setpoint's velocity at its start (zero for a position or a trajectory)."""
         return self._velocity
+
+    def sample_values(self, t_ns: int) -> tuple[list[float], list[float], list[float]]:
+        """:meth:`sample` as lists of floats: the same numbers, computed with the same
+        operations in the same order (for :meth:`JointDynamics.follow_cycles`)."""
+        rows = self.__dict__.get("_rows")
+        if rows is None:  # the values as floats, once (the command does not change)
+            rows = self._rows = self.positions.tolist()
+            self._zeros = self._zero.tolist()
+            self._velocities, self._accelerations = (self._velocity.tolist(),
+                                                     self._acceleration.tolist())  # fmt: skip
+            self._slope_rows = self._slopes.tolist() if len(rows) > 1 else None
+            self._knots = self.knots_ns.tolist()
+        knots, zeros = self._knots, self._zeros
+        if len(knots) == 1:
+            if self._hold_s == 0.0:
+                return rows[0], zeros, zeros
+            elapsed = (t_ns - knots[0]) * 1e-9
+            tau = min(max(elapsed, 0.0), self._hold_s)
+            half = 0.5 * tau * tau
+            v0, a0 = self._velocities, self._accelerations
+            position = [p + tau * v + half * a for p, v, a in zip(rows[0], v0, a0, strict=True)]
+            if elapsed > self._hold_s:
+                return position, zeros, zeros
+            return position, [v + tau * a for v, a in zip(v0, a0, strict=True)], a0
+        if t_ns >= knots[-1]:
+            return rows[-1], zeros, zeros
+        if t_ns < knots[0]:
+            return rows[0], zeros, zeros
+        i = bisect.bisect_right(knots, t_ns) - 1
+        fraction = (t_ns - knots[i]) / float(knots[i + 1] - knots[i])
+        return (
+            [p + fraction * (n - p) for p, n in zip(rows[i], rows[i + 1], strict=True)],
+            self._slope_rows[i],
+            zeros,
+        )
 
     @property
     def start_ns(self) -> int:
@@ -296,6 +332,7 @@ class JointDynamics:
         self._linear_error = self._braking / self._position_gain**2
         self._substeps = max(1, math.ceil(omega * self.cycle_s / _MAX_OMEGA_STEP))
         self._h = self.cycle_s / self._substeps
+        self._limits = None  # the float kernel's per-joint constants, made on its next call
 
     def _velocity_demand(self, error: np.ndarray) -> np.ndarray:
         magnitude = np.abs(error)
@@ -318,11 +355,69 @@ class JointDynamics:
     def follow(self, command: JointCommand, start_ns: int) -> None:
         """Integrate the cycle that starts at ``start_ns``, sampling ``command`` at the start of
         every sub-step (the semi-implicit Euler step then has no lag on a feasible command)."""
-        v_start = self.v
+        self.follow_cycles(command, start_ns, 1, round(self.cycle_s * 1e9))
+
+    def follow_cycles(self, command: JointCommand, start_ns: int, cycles: int,
+                      cycle_ns: int) -> None:  # fmt: skip
+        """:meth:`follow` for ``cycles`` consecutive cycles, the k-th starting at
+        ``start_ns + k cycle_ns``: the same numbers as that many :meth:`follow` calls, on
+        floats instead of 7-element arrays (a sub-step is about 20 small numpy operations of
+        1-2 us each, the same arithmetic on floats a few us in all).
+
+        Every operation is the one of :meth:`_substep` on each joint, in the same order (IEEE
+        arithmetic, ``math.sqrt``: the same results to the bit; ``test/test_lwr_driver.py``
+        compares them).
+        """
+        if cycles <= 0:
+            return
+        limits = self._limits
+        if limits is None:
+            limits = self._limits = tuple(zip(
+                self.lower.tolist(), self.upper.tolist(), self.velocity_limit.tolist(),
+                (-self.velocity_limit).tolist(), self.acceleration_limit.tolist(),
+                (-self.acceleration_limit).tolist(), self._linear_error.tolist(),
+                (0.5 * self._linear_error).tolist(), (2.0 * self._braking).tolist(),
+                strict=True))  # fmt: skip
+        gain, velocity_gain, h = self._position_gain, self._velocity_gain, self._h
         h_ns = self.cycle_s * 1e9 / self._substeps
-        for i in range(self._substeps):
-            self._substep(*command.sample(start_ns + round(i * h_ns)))
-        self.a = (self.v - v_start) / self.cycle_s
+        offsets = [round(i * h_ns) for i in range(self._substeps)]
+        sqrt = math.sqrt
+        q, v = self.q.tolist(), self.v.tolist()
+        v_start = v
+        for k in range(cycles):
+            cycle_start = start_ns + k * cycle_ns
+            v_start = v
+            for offset in offsets:
+                q_c, v_c, a_c = command.sample_values(cycle_start + offset)
+                new_q, new_v = [], []
+                for qj, vj, qcj, vcj, acj, (low, high, vmax, vmin, amax, amin, linear, half,
+                                           braking2) in zip(q, v, q_c, v_c, a_c, limits,
+                                                            strict=True):
+                    error = qcj - qj
+                    magnitude = abs(error)
+                    if magnitude <= linear:
+                        demand = gain * error
+                    else:
+                        far = sqrt(braking2 * max(magnitude - half, 0.0))
+                        demand = far if error > 0.0 else -far
+                    demand = vcj + demand
+                    demand = vmax if demand > vmax else (vmin if demand < vmin else demand)
+                    acceleration = acj + velocity_gain * (demand - vj)
+                    acceleration = (amax if acceleration > amax else
+                                    (amin if acceleration < amin else acceleration))  # fmt: skip
+                    vj = vj + h * acceleration
+                    vj = vmax if vj > vmax else (vmin if vj < vmin else vj)
+                    qj = qj + h * vj
+                    if qj < low:
+                        qj, vj = low, 0.0
+                    elif qj > high:
+                        qj, vj = high, 0.0
+                    new_q.append(qj)
+                    new_v.append(vj)
+                q, v = new_q, new_v
+        cycle_s = self.cycle_s
+        self.q, self.v = np.array(q), np.array(v)
+        self.a = np.array([(b - a) / cycle_s for a, b in zip(v_start, v, strict=True)])
 
     def _substep(self, q_command: np.ndarray, v_command: np.ndarray, a_command: np.ndarray) -> None:
         q, v, h = self.q, self.v, self._h

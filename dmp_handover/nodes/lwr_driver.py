@@ -337,12 +337,14 @@ class LwrDriver(Node):
             return
         limit = max(1, self._max_catch_up_ns // self._cycle_ns)
         skipped = cycles > limit
-        for _ in range(min(cycles, limit)):
-            if self._feedforward:
-                self.dynamics.follow(self._command, self._time_ns)
-            else:
+        if self._feedforward:  # the catch-up cycles in one call (on floats: see follow_cycles)
+            self.dynamics.follow_cycles(self._command, self._time_ns, min(cycles, limit),
+                                        self._cycle_ns)  # fmt: skip
+            self._time_ns += min(cycles, limit) * self._cycle_ns
+        else:
+            for _ in range(min(cycles, limit)):
                 self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
-            self._time_ns += self._cycle_ns
+                self._time_ns += self._cycle_ns
         jump_s = 0.0
         if skipped:
             jump_s = (now_ns - self._time_ns) * 1e-9
