@@ -311,13 +311,14 @@ def test_serialize_cdr_gives_the_bytes_dds_delivers(ros_context, make):
     from rclpy.serialization import deserialize_message, serialize_message
 
     from dmp_handover.nodes._runtime import message_class
+    from dmp_handover.orchestration.cdr import cdr_writer
     from dmp_handover.recordings.bag import jazzy_typestore
 
     node = make("cdr")
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     store = jazzy_typestore()
-    oversized = 0
+    oversized = written = 0
     try:
         for i, msg in enumerate(_cdr_cases()):
             received = []
@@ -337,9 +338,17 @@ def test_serialize_cdr_gives_the_bytes_dds_delivers(ros_context, make):
             msgtype = f"{type(msg).__module__.split('.')[0]}/msg/{name}"
             assert message_class(msgtype) is type(msg)
             store.deserialize_cdr(ours, msgtype)  # rosbags checks the length
+            write = cdr_writer(type(msg))  # packed from the fields: the same but the padding
+            if write is not None and not (isinstance(msg, String) and not msg.data.isascii()):
+                packed = write(msg)
+                assert len(packed) == len(ours), name
+                assert deserialize_message(packed, type(msg)) == msg, name
+                store.deserialize_cdr(packed, msgtype)
+                written += 1
     finally:
         executor.shutdown()
     assert oversized >= 3  # the cases include what rclpy mis-sizes (else this tests nothing)
+    assert written == len(_cdr_cases()) - 2  # all but Empty and the non-ASCII string
 
 
 def test_typed_copies_equal_the_cdr_round_trip_and_are_independent(make):

@@ -204,40 +204,53 @@ def parse_joint_command(
         values, a NaN or an infinity, a position outside the limits, or times that go back.
     """
     names = [str(name) for name in names]
-    index = {name: i for i, name in enumerate(joint_names)}
-    unknown = [name for name in names if name not in index]
-    if unknown:
-        raise InputError(f"joint_names: unknown joints {unknown} (expected {list(joint_names)})")
-    missing = [name for name in joint_names if name not in names]
-    if missing:
-        raise InputError(f"joint_names: missing joints {missing}")
-    if len(names) != len(joint_names):
-        raise InputError(f"joint_names: repeated joints in {names}")
+    in_order = names == list(joint_names)  # the usual case: nothing to check or reorder
+    if not in_order:
+        index = {name: i for i, name in enumerate(joint_names)}
+        unknown = [name for name in names if name not in index]
+        if unknown:
+            raise InputError(
+                f"joint_names: unknown joints {unknown} (expected {list(joint_names)})"
+            )
+        missing = [name for name in joint_names if name not in names]
+        if missing:
+            raise InputError(f"joint_names: missing joints {missing}")
+        if len(names) != len(joint_names):
+            raise InputError(f"joint_names: repeated joints in {names}")
     if not points:
         raise InputError("points: no point")
-    order = [names.index(name) for name in joint_names]
+    order = None if in_order else [names.index(name) for name in joint_names]
     n = len(joint_names)
+    bounds = list(zip(lower.tolist(), upper.tolist(), strict=True))
     times = np.empty(len(points))
     positions = np.empty((len(points), n))
     velocity = None
     for k, (point_positions, point_velocities, time_s) in enumerate(points):
         if len(point_positions) != n:
             raise InputError(f"points[{k}]: {len(point_positions)} positions for {n} joints")
-        values = np.asarray(point_positions, dtype=float)[order]
-        if not np.all(np.isfinite(values)):
-            raise InputError(f"points[{k}]: positions must be finite, got {values}")
-        outside = (values < lower) | (values > upper)
-        if outside.any():
+        if order is None:
+            values = [float(v) for v in point_positions]
+        else:
+            values = [float(point_positions[i]) for i in order]
+        # within the limits (finite limits: false for a NaN or an infinity too)
+        if not all(low <= v <= high for v, (low, high) in zip(values, bounds, strict=True)):
+            values = np.array(values)
+            if not np.all(np.isfinite(values)):
+                raise InputError(f"points[{k}]: positions must be finite, got {values}")
+            outside = (values < lower) | (values > upper)
             bad = [joint_names[i] for i in np.flatnonzero(outside)]
             raise InputError(f"points[{k}]: positions outside the joint limits for {bad}")
         if len(point_velocities) not in (0, n):
             raise InputError(f"points[{k}]: {len(point_velocities)} velocities for {n} joints")
         if len(point_velocities):
-            point_velocity = np.asarray(point_velocities, dtype=float)[order]
-            if not np.all(np.isfinite(point_velocity)):
+            if order is None:
+                speeds = [float(v) for v in point_velocities]
+            else:
+                speeds = [float(point_velocities[i]) for i in order]
+            if not all(map(math.isfinite, speeds)):
                 raise InputError(f"points[{k}]: velocities must be finite")
             if len(points) == 1:
-                velocity = point_velocity
+                velocity = np.array(speeds)
         if not (math.isfinite(time_s) and time_s >= 0.0):
             raise InputError(f"points[{k}]: time_from_start must be finite and >= 0")
         if k and time_s <= times[k - 1]:

@@ -149,3 +149,163 @@ def exact_cdr(data: bytes, message: Any) -> bytes:
         )
     return data[:end] if end < len(data) else data
 
+
+
+#: ``struct`` formats of the IDL primitive types the writer packs (little endian).
+_PACK_FORMATS: dict[str, str] = {
+    "boolean": "?", "uint8": "B", "int8": "b", "int16": "h", "uint16": "H", "int32": "i",
+    "uint32": "I", "int64": "q", "uint64": "Q", "float": "f", "double": "d",
+}  # fmt: skip
+
+
+@functools.cache
+def cdr_writer(msg_class: type) -> Callable[[Any], bytes] | None:
+    """``write(msg)``: the plain-CDR bytes :func:`serialize_cdr` gives for ``msg``, packed with
+    ``struct`` from the fields (no rclpy message conversion: about 5 us for a ``PoseStamped``
+    against 20-50 us), or None if the class has a field kind this does not write (those of
+    :func:`~dmp_handover.orchestration.copying.message_copier`, and structures without fields),
+    or the machine is big-endian.
+
+    ``write`` raises :class:`~dmp_handover.orchestration.copying.NotCanonical` when a value of
+    ``msg`` is not of its field's canonical type (the copier's rule): rclpy's serialisation,
+    which converts such values, must then be used. Little-endian CDR (encapsulation
+    ``00 01 00 00``), each primitive aligned to its size from the start of the payload, string
+    and sequence lengths to 4, no alignment for the elements of an empty sequence, padding
+    bytes zero, nothing after the last field (what DDS carries).
+    """
+    import sys
+
+    from dmp_handover.orchestration.copying import message_copier
+
+    if sys.byteorder != "little" or message_copier(msg_class) is None:
+        return None  # the copier's checks decide which fields are canonical: same kinds
+    env: dict[str, Any] = {}
+    body = _writer_lines(msg_class, "src", env, [0])
+    if body is None:
+        return None
+    lines = ["def write(src):", "    buf = bytearray(b'\\x00\\x01\\x00\\x00')", *body,
+             "    return bytes(buf)"]  # fmt: skip
+    exec("\n".join(lines), env)  # generated from the message definition
+    return env["write"]
+
+
+def _writer_lines(msg_class: type, src: str, env: dict[str, Any], counter: list[int],
+                  indent: str = "    ") -> list[str] | None:  # fmt: skip
+    """Statements appending ``src``'s fields to ``buf`` (offsets from byte 4), or None."""
+    import array
+    import struct
+
+    from rosidl_parser import definition as idl
+
+    from dmp_handover.nodes._runtime import message_class
+    from dmp_handover.orchestration.copying import _INT_RANGES, _TYPECODES, NotCanonical
+
+    env.setdefault("NotCanonical", NotCanonical)
+    env.setdefault("_array", array.array)
+    names = list(msg_class.get_fields_and_field_types())
+    if not names:
+        return None
+    counter[0] += 1
+    me = f"_cls{counter[0]}"
+    env[me] = msg_class
+    lines = [f"{indent}if type({src}) is not {me}:", f"{indent}    raise NotCanonical"]
+
+    def pad(size: int, at: str = indent) -> list[str]:
+        if size == 1:
+            return []
+        return [f"{at}buf += _zeros[(4 - len(buf)) % {size}]"]  # the offset is len(buf) - 4
+
+    env.setdefault("_zeros", [bytes(k) for k in range(8)])
+
+    def packer(fmt: str) -> str:
+        key = f"_pack_{ord(fmt)}"
+        env.setdefault(key, struct.Struct("<" + fmt).pack)
+        return key
+
+    def scalar(t: str, value: str, at: str) -> list[str] | None:
+        fmt = _PACK_FORMATS.get(t)
+        if fmt is None:
+            return None
+        if t == "double" or t == "float":
+            check = f"type({value}) is not float"
+        elif t == "boolean":
+            check = f"type({value}) is not bool"
+        else:
+            low, high = _INT_RANGES[t]
+            check = f"type({value}) is not int or not {low} <= {value} <= {high}"
+        size = struct.calcsize(fmt)
+        out = [f"{at}if {check}:", f"{at}    raise NotCanonical", *pad(size, at)]
+        if t == "float":  # out of float32 range: rclpy decides
+            out += [f"{at}try:", f"{at}    buf += {packer(fmt)}({value})",
+                    f"{at}except OverflowError:",
+                    f"{at}    raise NotCanonical from None"]  # fmt: skip
+        else:
+            out.append(f"{at}buf += {packer(fmt)}({value})")
+        return out
+
+    def string(value: str, at: str) -> list[str]:
+        return [f"{at}if type({value}) is not str or not {value}.isascii():",
+                f"{at}    raise NotCanonical", *pad(4, at),
+                f"{at}buf += {packer('I')}(len({value}) + 1)",
+                f"{at}buf += {value}.encode()", f"{at}buf += b'\\x00'"]  # fmt: skip
+
+    for i, (name, kind) in enumerate(zip(names, msg_class.SLOT_TYPES, strict=True)):
+        value = f"v{counter[0]}_{i}"
+        lines.append(f"{indent}{value} = {src}._{name}")
+        if isinstance(kind, idl.BasicType):
+            part = scalar(kind.typename, value, indent)
+            if part is None:
+                return None
+            lines += part
+        elif isinstance(kind, idl.UnboundedString):
+            lines += string(value, indent)
+        elif isinstance(kind, idl.NamespacedType):
+            sub = message_class("/".join([*kind.namespaces, kind.name]))
+            part = _writer_lines(sub, value, env, counter, indent)
+            if part is None:
+                return None
+            lines += part
+        elif isinstance(kind, idl.UnboundedSequence):
+            element = kind.value_type
+            lines += pad(4)
+            if isinstance(element, idl.BasicType) and element.typename in _TYPECODES:
+                code = _TYPECODES[element.typename]
+                size = _CDR_PRIMITIVES[element.typename]
+                lines += [f"{indent}if type({value}) is not _array or {value}.typecode != "
+                          f"{code!r}:", f"{indent}    raise NotCanonical",
+                          f"{indent}buf += {packer('I')}(len({value}))",
+                          f"{indent}if {value}:", *pad(size, indent + "    "),
+                          f"{indent}    buf += {value}.tobytes()"]  # fmt: skip
+            elif isinstance(element, (idl.UnboundedString, idl.NamespacedType)):
+                item = f"e{counter[0]}_{i}"
+                lines += [f"{indent}if type({value}) is not list:",
+                          f"{indent}    raise NotCanonical",
+                          f"{indent}buf += {packer('I')}(len({value}))",
+                          f"{indent}for {item} in {value}:"]  # fmt: skip
+                if isinstance(element, idl.UnboundedString):
+                    lines += string(item, indent + "    ")
+                else:
+                    sub = message_class("/".join([*element.namespaces, element.name]))
+                    part = _writer_lines(sub, item, env, counter, indent + "    ")
+                    if part is None:
+                        return None
+                    lines += part
+            else:
+                return None
+        elif isinstance(kind, idl.Array):
+            element = kind.value_type
+            if not (isinstance(element, idl.BasicType) and element.typename in _TYPECODES):
+                return None
+            import numpy as np
+
+            dtype = np.dtype({"float": np.float32, "double": np.float64}.get(
+                element.typename, getattr(np, element.typename, None)))  # fmt: skip
+            key = f"_dtype{counter[0]}_{i}"
+            env[key], env["_ndarray"] = dtype, np.ndarray
+            lines += [f"{indent}if type({value}) is not _ndarray or {value}.dtype != {key} or "
+                      f"{value}.shape != ({kind.size},):", f"{indent}    raise NotCanonical",
+                      *pad(_CDR_PRIMITIVES[element.typename]),
+                      f"{indent}buf += {value}.tobytes()"]  # fmt: skip
+        else:
+            return None
+    return lines

@@ -30,7 +30,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from dmp_handover.errors import InputError
-from dmp_handover.orchestration.cdr import exact_cdr
+from dmp_handover.orchestration.cdr import cdr_writer, exact_cdr
 from dmp_handover.orchestration.copying import NotCanonical, message_copier
 
 #: Bound on the callbacks one :meth:`Graph.spin_until_idle` may run (a graph that never goes
@@ -147,7 +147,10 @@ class DirectDispatcher:
       message in the queue of every subscription of the nodes on the same topic, of the same
       type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
       subscription's history depth; nothing goes over DDS. A raw subscription gets the CDR
-      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`); a typed one its own copy,
+      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`'s, packed from the fields by
+      :func:`~dmp_handover.orchestration.cdr.cdr_writer` where it can: the same message in the
+      same length, 3-4x cheaper; only the padding bytes, which rclpy leaves uninitialised,
+      differ); a typed one its own copy,
       made at ``publish``, so a publisher may refill its message object after ``publish`` as
       rclpy allows. The copy is what those bytes deserialise to, made directly from the fields
       (:func:`~dmp_handover.orchestration.copying.message_copier`, 10-20x cheaper than the CDR
@@ -190,6 +193,7 @@ class DirectDispatcher:
         self._plan: tuple[tuple[tuple[Any, ...], tuple[tuple[Any, deque], ...]], ...] = ()
         # per publisher: (queue, raw, message type, trusted, copier) of each matched subscription
         self._targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
+        self._writers: dict[type, Any] = {}  # message type -> its CDR writer (or None)
         self._serialize, self._deserialize = serialize_message, deserialize_message
         self._invalid_handle = InvalidHandle
         self._generation = 0  # tables rebuilt so many times
@@ -307,6 +311,8 @@ class DirectDispatcher:
                     copier = None if sub.raw or trusted else message_copier(sub.msg_type)
                     matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted, copier))
                 targets[pub] = tuple(matched)
+                if any(raw for _q, raw, *_rest in matched):
+                    self._writers.setdefault(pub.msg_type, cdr_writer(pub.msg_type))
         self._queues, self._plan, self._targets = queues, tuple(plan), targets
 
     def _publish(self, pub: Any, msg: Any) -> None:
@@ -328,8 +334,20 @@ class DirectDispatcher:
                     except NotCanonical:
                         pass
             if data is None:  # the bytes DDS would carry: a snapshot of the message now
-                data = exact_cdr(self._serialize(msg), msg)
+                data = self._cdr(msg)
             queue.append(data if raw else self._deserialize(data, msg_type))
+
+    def _cdr(self, msg: Any) -> bytes:
+        """The CDR bytes of ``msg``: packed from its fields by the type's writer, or by rclpy
+        (cut to their exact length) for a type without one or a value the writer leaves to
+        rclpy's conversion."""
+        writer = self._writers.get(type(msg))
+        if writer is not None:
+            try:
+                return writer(msg)
+            except NotCanonical:
+                pass
+        return exact_cdr(self._serialize(msg), msg)
 
     # -- running --------------------------------------------------------------------------------
     def spin_round(self) -> int:
