@@ -193,6 +193,9 @@ class LwrDriver(Node):
             values["damping_ratio"],
         )
         self._feedforward = bool(values["velocity_feedforward"])
+        # a joint at its speed or acceleration limit (to round-off), for the diagnostics
+        self._velocity_reached = self.dynamics.velocity_limit * (1.0 - 1e-9)
+        self._acceleration_reached = self.dynamics.acceleration_limit * (1.0 - 1e-6)
         self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
         self._command = JointCommand.setpoint(q0)
         self._time_ns: int | None = None  # the time of self.dynamics' state
@@ -359,11 +362,11 @@ class LwrDriver(Node):
         """Count the callbacks that end with a joint at a position, speed or acceleration
         limit of the simulated arm (the command asked for more than the arm can do)."""
         d, counts = self.dynamics, self._window_counts
-        if np.any(d.q <= d.lower) or np.any(d.q >= d.upper):
+        if (d.q <= d.lower).any() or (d.q >= d.upper).any():
             counts["at_position_limit"] += 1
-        if np.any(np.abs(d.v) >= d.velocity_limit * (1.0 - 1e-9)):
+        if (np.abs(d.v) >= self._velocity_reached).any():
             counts["at_velocity_limit"] += 1
-        if np.any(np.abs(d.a) >= d.acceleration_limit * (1.0 - 1e-6)):
+        if (np.abs(d.a) >= self._acceleration_reached).any():
             counts["at_acceleration_limit"] += 1
 
     def _diagnose_loop(self) -> tuple[int, str, dict[str, Any]]:

@@ -142,7 +142,11 @@ class DirectDispatcher:
       entities), and then runs them: a timer is called if still ready, a
       subscription takes its oldest message. What a round publishes is handled in the next
       rounds, as a message that arrives after the executor's wait is handled after its next
-      wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do.
+      wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do. A timer on
+      simulated time found not ready is not asked again until a time source has taken a
+      ``/clock`` message or a node's parameters changed (nothing else moves that clock; a
+      timer's period shortened by a callback is seen then); timers on other clocks are asked
+      every round.
     - **Messages.** ``publish`` of the nodes' publishers, while the dispatcher runs, puts a
       message in the queue of every subscription of the nodes on the same topic, of the same
       type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
@@ -197,6 +201,11 @@ class DirectDispatcher:
         self._serialize, self._deserialize = serialize_message, deserialize_message
         self._invalid_handle = InvalidHandle
         self._generation = 0  # tables rebuilt so many times
+        self._epoch = 0  # bumped whenever simulated time may have changed
+        self._simulated_timers: set[Any] = set()
+        self._not_ready_at: dict[Any, int] = {}
+        self._time_subscriptions: frozenset[Any] = frozenset()
+        self._reclassify = False
         self._closed = False
         self.callbacks_run = 0
         for node in nodes:
@@ -269,6 +278,7 @@ class DirectDispatcher:
                 "(create it with dispatcher.create_node(cls, ...) or build_graph(direct=True))"
             )
         self._nodes.append(node)
+        node.add_post_set_parameters_callback(self._on_parameters_set)
         self._rebuild()
 
     # -- routing tables ---------------------------------------------------------------------
@@ -297,6 +307,11 @@ class DirectDispatcher:
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
             plan.append((tuple(node.timers), tuple(subscriptions)))
+        self._classify_timers()
+        self._time_subscriptions = frozenset(
+            sub for node in self._nodes for sub in node.subscriptions
+            if isinstance(getattr(sub.callback, "__self__", None), TimeSource)
+        )  # fmt: skip
         targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:
@@ -337,6 +352,31 @@ class DirectDispatcher:
                 data = self._cdr(msg)
             queue.append(data if raw else self._deserialize(data, msg_type))
 
+    def _classify_timers(self) -> None:
+        """Which timers run on simulated time (a ROS-time clock with ``/clock`` active): their
+        readiness changes only when a time source takes a ``/clock`` message (or a parameter
+        changes, e.g. ``use_sim_time``), so one seen not ready need not be asked again before
+        then. The others (steady, system time) are asked every round."""
+        from rclpy.clock import ClockType
+
+        simulated = set()
+        for timers, _subscriptions in self._plan:
+            for timer in timers:
+                try:
+                    clock = timer.clock
+                    if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:
+                        simulated.add(timer)
+                except self._invalid_handle:
+                    continue
+        self._simulated_timers = simulated
+        self._not_ready_at = {}  # simulated timer -> the clock epoch it was seen not ready in
+        self._epoch += 1
+
+    def _on_parameters_set(self, _parameters: Any) -> None:
+        """A node's parameters changed (``use_sim_time`` among them, perhaps): ask every
+        timer again."""
+        self._reclassify = True
+
     def _cdr(self, msg: Any) -> bytes:
         """The CDR bytes of ``msg``: packed from its fields by the type's writer, or by rclpy
         (cut to their exact length) for a type without one or a value the writer leaves to
@@ -355,19 +395,28 @@ class DirectDispatcher:
         if self._closed:
             raise RuntimeError("dispatcher closed")
         invalid = self._invalid_handle
+        if self._reclassify:
+            self._reclassify = False
+            self._classify_timers()
         generation = self._generation
+        epoch, simulated, not_ready_at = self._epoch, self._simulated_timers, self._not_ready_at
         batch: list[tuple[Any, deque | None]] = []  # (timer, None) or (subscription, queue)
         for timers, subscriptions in self._plan:
             for timer in timers:
+                if not_ready_at.get(timer) == epoch:
+                    continue  # simulated time has not moved since it was not ready
                 try:
                     if timer.is_ready():
                         batch.append((timer, None))
+                    elif timer in simulated:
+                        not_ready_at[timer] = epoch
                 except invalid:  # destroyed
                     continue
             for sub, queue in subscriptions:
                 if queue:
                     batch.append((sub, queue))
         ran = 0
+        time_subscriptions = self._time_subscriptions
         for entity, queue in batch:
             if queue is not None:  # a subscription and its queue
                 if not queue or (
@@ -375,6 +424,8 @@ class DirectDispatcher:
                 ):
                     continue  # emptied, or its subscription destroyed by an earlier callback
                 _run_callback(entity.callback, queue.popleft())
+                if entity in time_subscriptions:
+                    self._epoch += 1  # a node's clock moved: its timers may be due
             else:  # a timer
                 try:
                     if not entity.is_ready():  # cancelled meanwhile
@@ -429,6 +480,11 @@ class DirectDispatcher:
         if self._closed:
             return
         self._closed = True
+        for node in self._nodes:
+            try:
+                node.remove_post_set_parameters_callback(self._on_parameters_set)
+            except ValueError:  # already removed
+                pass
         self._queues.clear()
         self._targets = {}
         self._plan = ()
