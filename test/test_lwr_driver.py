@@ -445,9 +445,11 @@ def test_cycles_on_floats_equal_the_array_substeps_to_the_bit():
         arrays, floats = JointDynamics(*args), JointDynamics(*args)
         cycle_ns, t_ns = round(cycle_s * 1e9), 0
         for _ in range(25):
-            kind = rng.integers(3)
+            kind = rng.integers(4)
             target = np.clip(q0 + rng.normal(0.0, 1.0, 7), KIN.lower, KIN.upper)
-            if kind == 0:
+            if kind == 3:  # where the arm is (at rest once it has settled there)
+                command = JointCommand.setpoint(arrays.q.copy())
+            elif kind == 0:
                 command = JointCommand.setpoint(target)
             elif kind == 1:
                 command = JointCommand.setpoint(target, rng.normal(0.0, 2.0, 7),
@@ -470,3 +472,6 @@ def test_cycles_on_floats_equal_the_array_substeps_to_the_bit():
                 np.testing.assert_array_equal(getattr(floats, name), getattr(arrays, name))
             hits += bool(np.any(np.abs(arrays.v) >= KIN.velocity_limit))
     assert hits > 0  # the velocity limit was reached (the saturations are exercised)
+    rest = JointDynamics(*args)
+    rest.follow_cycles(JointCommand.setpoint(rest.q.copy()), 0, 3, cycle_ns)  # at rest: stays
+    assert np.array_equal(rest.q, args[0]) and not rest.v.any() and not rest.a.any()

@@ -96,6 +96,17 @@ class JointCommand:
         """A setpoint's velocity at its start (zero for a position or a trajectory)."""
         return self._velocity
 
+    def holds_position(self, q: list[float]) -> bool:
+        """Whether this is a position setpoint (no velocity, held forever) equal to ``q``
+        joint by joint, and no joint of ``q`` is -0.0 (see :meth:`JointDynamics.follow_cycles`).
+        """
+        if len(self.knots_ns) != 1 or self._hold_s != 0.0:
+            return False
+        target = self.__dict__.get("_target")
+        if target is None:
+            target = self._target = self.positions[0].tolist()
+        return q == target and all(x != 0.0 or math.copysign(1.0, x) > 0.0 for x in q)
+
     def sample_values(self, t_ns: int) -> tuple[list[float], list[float], list[float]]:
         """:meth:`sample` as lists of floats: the same numbers, computed with the same
         operations in the same order (for :meth:`JointDynamics.follow_cycles`)."""
@@ -396,6 +407,13 @@ class JointDynamics:
         offsets = [round(i * h_ns) for i in range(self._substeps)]
         sqrt = math.sqrt
         q, v = self.q.tolist(), self.v.tolist()
+        if command.holds_position(q) and all(x == 0.0 and math.copysign(1.0, x) > 0.0
+                                             for x in v):  # fmt: skip
+            # At rest at a constant command: every operation below gives its input back (the
+            # error is +0.0, so are the demand, the acceleration and the velocity, and q + 0.0
+            # is q for a q that is not -0.0): nothing moves, in any number of cycles.
+            self.a = np.zeros_like(self.q)
+            return
         v_start = v
         for k in range(cycles):
             cycle_start = start_ns + k * cycle_ns
