@@ -50,11 +50,12 @@ def test_the_public_attributes_the_dispatcher_reads_exist():
     for cls, names in (
         (Node, ("publishers", "subscriptions", "timers", "services", "create_publisher",
                 "create_subscription", "create_timer", "create_service", "destroy_publisher",
-                "destroy_subscription", "destroy_timer", "destroy_service")),
+                "destroy_subscription", "destroy_timer", "destroy_service",
+                "add_post_set_parameters_callback", "remove_post_set_parameters_callback")),
         (Subscription, ("callback", "topic_name")),
         (Publisher, ("publish", "topic_name")),
         (Timer, ("is_ready", "time_until_next_call", "timer_period_ns", "reset",
-                 "is_canceled")),
+                 "is_canceled", "clock")),
     ):  # fmt: skip
         missing = [n for n in names if not hasattr(cls, n)]
         assert not missing, f"{CHANGED}{cls.__name__} has no {missing}"
@@ -191,3 +192,28 @@ def test_mark_called_moves_a_timer_on_as_the_executors_call(ros_context, node):
         executor.shutdown()
     assert fired_hand == fired_executor, f"{CHANGED}timer firings {fired_executor}"
     assert len(fired_hand) >= 6
+
+
+def test_a_timer_on_simulated_time_becomes_ready_only_when_its_clock_is_set(node):
+    """The dispatcher asks a timer on simulated time again only after a /clock message (or a
+    parameter change, which rclpy reports to post-set callbacks)."""
+    from rclpy.clock import ClockType
+
+    timed = node("sim_timed", parameter_overrides=[Parameter("use_sim_time", value=True)])
+    changes = []
+    timed.add_post_set_parameters_callback(changes.append)
+    clock = timed.get_clock()
+    clock.set_ros_time_override(Time(nanoseconds=1_000_000, clock_type=ClockType.ROS_TIME))
+    timer = timed.create_timer(0.001, lambda: None)
+    assert timer.clock.clock_type == ClockType.ROS_TIME and timer.clock.ros_time_is_active, (
+        f"{CHANGED}a sim-time node's timer is not on its active ROS clock"
+    )
+    assert not timer.is_ready()
+    time.sleep(0.005)  # wall time passes, simulated time does not
+    assert not timer.is_ready(), f"{CHANGED}a sim-time timer became ready on wall time"
+    clock.set_ros_time_override(Time(nanoseconds=2_000_000, clock_type=ClockType.ROS_TIME))
+    assert timer.is_ready()
+    timed.set_parameters([Parameter("use_sim_time", value=False)])
+    assert changes and changes[-1][0].name == "use_sim_time", (
+        f"{CHANGED}post-set parameter callbacks are not called"
+    )

@@ -12,6 +12,10 @@ an rclpy release changes it):
 - ``Subscription.callback``, ``.msg_type``, ``.qos_profile``, ``.raw``, ``.topic_name``;
   ``Timer.callback``, ``.is_ready()``, ``.time_until_next_call()``, ``.timer_period_ns``
   (read and set) and ``.reset()``, which restarts the period from now;
+- ``Timer.clock`` with ``clock_type`` and ``ros_time_is_active``: a timer on an active ROS
+  clock (simulated time) becomes ready only when that clock is set (a time source's
+  ``/clock`` callback); ``Node.add_post_set_parameters_callback`` reports parameter changes
+  (``use_sim_time``);
 - an executor's call of a timer moves its next due time on by one period, or by as many whole
   periods as bring it past now when it is late (rcl's ``rcl_timer_call``): the dispatcher does
   the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
