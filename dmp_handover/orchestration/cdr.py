@@ -161,10 +161,10 @@ _PACK_FORMATS: dict[str, str] = {
 @functools.cache
 def cdr_writer(msg_class: type) -> Callable[[Any], bytes] | None:
     """``write(msg)``: the plain-CDR bytes :func:`serialize_cdr` gives for ``msg``, packed with
-    ``struct`` from the fields (no rclpy message conversion: about 5 us for a ``PoseStamped``
-    against 20-50 us), or None if the class has a field kind this does not write (those of
-    :func:`~dmp_handover.orchestration.copying.message_copier`, and structures without fields),
-    or the machine is big-endian.
+    ``struct`` from the fields (no rclpy message conversion: 4.5 us for a ``PoseStamped``
+    against rclpy's 16.5 us, on a loaded machine), or None if the class has a field kind this
+    does not write (those of :func:`~dmp_handover.orchestration.copying.message_copier`, and
+    structures without fields), or the machine is big-endian.
 
     ``write`` raises :class:`~dmp_handover.orchestration.copying.NotCanonical` when a value of
     ``msg`` is not of its field's canonical type (the copier's rule): rclpy's serialisation,

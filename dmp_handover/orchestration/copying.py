@@ -4,10 +4,10 @@ trip.
 The direct dispatcher gives each typed subscriber its own copy of a published message (the
 publisher may refill the object after ``publish``, as rclpy allows). The copy DDS would deliver
 is ``deserialize_message(serialize_message(msg))``: each field converted to its IDL type and
-back, every nested object built by the class's ``__init__`` (a ``PoseStamped`` is six of them:
-about 25 us, a ``JointState`` 15 us). :func:`message_copier` generates, once per message class,
-straight-line Python that builds the same objects from the fields' values directly (``__new__``
-and the slots), about 4 us for a ``PoseStamped``.
+back, every nested object built by the class's ``__init__`` (a ``PoseStamped`` is six of them).
+:func:`message_copier` generates, once per message class, straight-line Python that builds the
+same objects from the fields' values directly (``__new__`` and the slots): 10-25x cheaper
+(``PoseStamped`` 9.7 against 248 us, ``JointState`` 17.6 against 225 us, on a loaded machine).
 
 It does so only where that is exactly what the round trip gives: a field whose value is already
 of the type the round trip produces (``float`` for a double, ``int`` within its range for an
