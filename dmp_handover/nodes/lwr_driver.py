@@ -194,8 +194,9 @@ class LwrDriver(Node):
         )
         self._feedforward = bool(values["velocity_feedforward"])
         # a joint at its speed or acceleration limit (to round-off), for the diagnostics
-        self._velocity_reached = self.dynamics.velocity_limit * (1.0 - 1e-9)
-        self._acceleration_reached = self.dynamics.acceleration_limit * (1.0 - 1e-6)
+        self._limit_values = (self.dynamics.lower.tolist(), self.dynamics.upper.tolist(),
+                              (self.dynamics.velocity_limit * (1.0 - 1e-9)).tolist(),
+                              (self.dynamics.acceleration_limit * (1.0 - 1e-6)).tolist())
         self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
         self._command = JointCommand.setpoint(q0)
         self._time_ns: int | None = None  # the time of self.dynamics' state
@@ -361,12 +362,14 @@ class LwrDriver(Node):
     def _count_limits(self) -> None:
         """Count the callbacks that end with a joint at a position, speed or acceleration
         limit of the simulated arm (the command asked for more than the arm can do)."""
-        d, counts = self.dynamics, self._window_counts
-        if (d.q <= d.lower).any() or (d.q >= d.upper).any():
+        d, counts = self.dynamics, self._window_counts  # on floats: 7 joints, 3 questions
+        lower, upper, speed, acceleration = self._limit_values
+        if any(q <= low or q >= high for q, low, high in zip(d.q.tolist(), lower, upper,
+                                                              strict=True)):  # fmt: skip
             counts["at_position_limit"] += 1
-        if (np.abs(d.v) >= self._velocity_reached).any():
+        if any(abs(v) >= top for v, top in zip(d.v.tolist(), speed, strict=True)):
             counts["at_velocity_limit"] += 1
-        if (np.abs(d.a) >= self._acceleration_reached).any():
+        if any(abs(a) >= top for a, top in zip(d.a.tolist(), acceleration, strict=True)):
             counts["at_acceleration_limit"] += 1
 
     def _diagnose_loop(self) -> tuple[int, str, dict[str, Any]]:
@@ -444,13 +447,13 @@ class LwrDriver(Node):
         self._joint_state.velocity = self.dynamics.v.tolist()
         self.joint_state_publisher.publish(self._joint_state)
         T = self.kinematics.forward(self.dynamics.q)
-        quaternion = pin.Quaternion(T[:3, :3])
         header = self._pose.header
         header.stamp.sec, header.stamp.nanosec = stamp.sec, stamp.nanosec
         position, orientation = self._pose.pose.position, self._pose.pose.orientation
-        position.x, position.y, position.z = float(T[0, 3]), float(T[1, 3]), float(T[2, 3])
-        orientation.x, orientation.y = float(quaternion.x), float(quaternion.y)
-        orientation.z, orientation.w = float(quaternion.z), float(quaternion.w)
+        position.x, position.y, position.z = T[:3, 3].tolist()
+        # pinocchio's (Eigen's) coefficients are x, y, z, w
+        orientation.x, orientation.y, orientation.z, orientation.w = (
+            pin.Quaternion(T[:3, :3]).coeffs().tolist())  # fmt: skip
         self.pose_publisher.publish(self._pose)
 
 
