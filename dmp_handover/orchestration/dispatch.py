@@ -155,13 +155,13 @@ class DirectDispatcher:
       message in the queue of every subscription of the nodes on the same topic, of the same
       type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
       subscription's history depth; nothing goes over DDS. A raw subscription gets the CDR
-      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`'s, packed from the fields by
-      :func:`~dmp_handover.orchestration.cdr.cdr_writer` where it can: the same message in the
-      same length, 3-4x cheaper; only the padding bytes, which rclpy leaves uninitialised,
-      differ); a typed one its own copy,
-      made at ``publish``, so a publisher may refill its message object after ``publish`` as
-      rclpy allows. The copy is what those bytes deserialise to, made directly from the fields
-      (:func:`~dmp_handover.orchestration.copying.message_copier`, 10-20x cheaper than the CDR
+      bytes (those of :func:`~dmp_handover.orchestration.cdr.serialize_cdr`, packed from the
+      fields by :func:`~dmp_handover.orchestration.cdr.cdr_writer` where it can: the same
+      message in the same length, 3-4x cheaper; only the padding bytes, which rclpy leaves
+      uninitialised, differ); a typed one its own copy, made at ``publish``, so a publisher
+      may refill its message object after ``publish`` as rclpy allows. The copy is what those
+      bytes deserialise to, made directly from the fields
+      (:func:`~dmp_handover.orchestration.copying.message_copier`, 10-25x cheaper than the CDR
       round trip), or by the round trip where a field holds a value of another type than the
       round trip gives back. The nodes' time sources get ``/clock`` messages as they are (they
       only read them). Bytes published (``bag_replay``) are deserialised for typed
@@ -311,7 +311,6 @@ class DirectDispatcher:
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
             plan.append((tuple(node.timers), tuple(subscriptions)))
-        self._classify_timers()
         self._time_subscriptions = frozenset(
             sub for node in self._nodes for sub in node.subscriptions
             if isinstance(getattr(sub.callback, "__self__", None), TimeSource)
@@ -333,6 +332,7 @@ class DirectDispatcher:
                 if any(raw for _q, raw, *_rest in matched):
                     self._writers.setdefault(pub.msg_type, cdr_writer(pub.msg_type))
         self._queues, self._plan, self._targets = queues, tuple(plan), targets
+        self._classify_timers()
 
     def _publish(self, pub: Any, msg: Any) -> None:
         if isinstance(msg, pub.msg_type):
