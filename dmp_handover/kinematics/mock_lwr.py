@@ -12,6 +12,7 @@ Three pieces, used by the ``lwr_driver`` node:
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 
@@ -95,6 +96,52 @@ class JointCommand:
         """A setpoint's velocity at its start (zero for a position or a trajectory)."""
         return self._velocity
 
+    def holds_position(self, q: list[float]) -> bool:
+        """Whether this is a position setpoint (no velocity, held forever) equal to ``q``
+        joint by joint, and no joint of ``q`` is -0.0 (see :meth:`JointDynamics.follow_cycles`).
+        """
+        if len(self.knots_ns) != 1 or self._hold_s != 0.0:
+            return False
+        target = self.__dict__.get("_target")
+        if target is None:
+            target = self._target = self.positions[0].tolist()
+        return q == target and all(x != 0.0 or math.copysign(1.0, x) > 0.0 for x in q)
+
+    def sample_values(self, t_ns: int) -> tuple[list[float], list[float], list[float]]:
+        """:meth:`sample` as lists of floats: the same numbers, computed with the same
+        operations in the same order (for :meth:`JointDynamics.follow_cycles`)."""
+        rows = self.__dict__.get("_rows")
+        if rows is None:  # the values as floats, once (the command does not change)
+            rows = self._rows = self.positions.tolist()
+            self._zeros = self._zero.tolist()
+            self._velocities, self._accelerations = (self._velocity.tolist(),
+                                                     self._acceleration.tolist())  # fmt: skip
+            self._slope_rows = self._slopes.tolist() if len(rows) > 1 else None
+            self._knots = self.knots_ns.tolist()
+        knots, zeros = self._knots, self._zeros
+        if len(knots) == 1:
+            if self._hold_s == 0.0:
+                return rows[0], zeros, zeros
+            elapsed = (t_ns - knots[0]) * 1e-9
+            tau = min(max(elapsed, 0.0), self._hold_s)
+            half = 0.5 * tau * tau
+            v0, a0 = self._velocities, self._accelerations
+            position = [p + tau * v + half * a for p, v, a in zip(rows[0], v0, a0, strict=True)]
+            if elapsed > self._hold_s:
+                return position, zeros, zeros
+            return position, [v + tau * a for v, a in zip(v0, a0, strict=True)], a0
+        if t_ns >= knots[-1]:
+            return rows[-1], zeros, zeros
+        if t_ns < knots[0]:
+            return rows[0], zeros, zeros
+        i = bisect.bisect_right(knots, t_ns) - 1
+        fraction = (t_ns - knots[i]) / float(knots[i + 1] - knots[i])
+        return (
+            [p + fraction * (n - p) for p, n in zip(rows[i], rows[i + 1], strict=True)],
+            self._slope_rows[i],
+            zeros,
+        )
+
     @property
     def start_ns(self) -> int:
         """Time of the first knot, ns."""
@@ -168,40 +215,53 @@ def parse_joint_command(
         values, a NaN or an infinity, a position outside the limits, or times that go back.
     """
     names = [str(name) for name in names]
-    index = {name: i for i, name in enumerate(joint_names)}
-    unknown = [name for name in names if name not in index]
-    if unknown:
-        raise InputError(f"joint_names: unknown joints {unknown} (expected {list(joint_names)})")
-    missing = [name for name in joint_names if name not in names]
-    if missing:
-        raise InputError(f"joint_names: missing joints {missing}")
-    if len(names) != len(joint_names):
-        raise InputError(f"joint_names: repeated joints in {names}")
+    in_order = names == list(joint_names)  # the usual case: nothing to check or reorder
+    if not in_order:
+        index = {name: i for i, name in enumerate(joint_names)}
+        unknown = [name for name in names if name not in index]
+        if unknown:
+            raise InputError(
+                f"joint_names: unknown joints {unknown} (expected {list(joint_names)})"
+            )
+        missing = [name for name in joint_names if name not in names]
+        if missing:
+            raise InputError(f"joint_names: missing joints {missing}")
+        if len(names) != len(joint_names):
+            raise InputError(f"joint_names: repeated joints in {names}")
     if not points:
         raise InputError("points: no point")
-    order = [names.index(name) for name in joint_names]
+    order = None if in_order else [names.index(name) for name in joint_names]
     n = len(joint_names)
+    bounds = list(zip(lower.tolist(), upper.tolist(), strict=True))
     times = np.empty(len(points))
     positions = np.empty((len(points), n))
     velocity = None
     for k, (point_positions, point_velocities, time_s) in enumerate(points):
         if len(point_positions) != n:
             raise InputError(f"points[{k}]: {len(point_positions)} positions for {n} joints")
-        values = np.asarray(point_positions, dtype=float)[order]
-        if not np.all(np.isfinite(values)):
-            raise InputError(f"points[{k}]: positions must be finite, got {values}")
-        outside = (values < lower) | (values > upper)
-        if outside.any():
+        if order is None:
+            values = [float(v) for v in point_positions]
+        else:
+            values = [float(point_positions[i]) for i in order]
+        # within the limits (finite limits: false for a NaN or an infinity too)
+        if not all(low <= v <= high for v, (low, high) in zip(values, bounds, strict=True)):
+            values = np.array(values)
+            if not np.all(np.isfinite(values)):
+                raise InputError(f"points[{k}]: positions must be finite, got {values}")
+            outside = (values < lower) | (values > upper)
             bad = [joint_names[i] for i in np.flatnonzero(outside)]
             raise InputError(f"points[{k}]: positions outside the joint limits for {bad}")
         if len(point_velocities) not in (0, n):
             raise InputError(f"points[{k}]: {len(point_velocities)} velocities for {n} joints")
         if len(point_velocities):
-            point_velocity = np.asarray(point_velocities, dtype=float)[order]
-            if not np.all(np.isfinite(point_velocity)):
+            if order is None:
+                speeds = [float(v) for v in point_velocities]
+            else:
+                speeds = [float(point_velocities[i]) for i in order]
+            if not all(map(math.isfinite, speeds)):
                 raise InputError(f"points[{k}]: velocities must be finite")
             if len(points) == 1:
-                velocity = point_velocity
+                velocity = np.array(speeds)
         if not (math.isfinite(time_s) and time_s >= 0.0):
             raise InputError(f"points[{k}]: time_from_start must be finite and >= 0")
         if k and time_s <= times[k - 1]:
@@ -296,6 +356,7 @@ class JointDynamics:
         self._linear_error = self._braking / self._position_gain**2
         self._substeps = max(1, math.ceil(omega * self.cycle_s / _MAX_OMEGA_STEP))
         self._h = self.cycle_s / self._substeps
+        self._limits = None  # the float kernel's per-joint constants, made on its next call
 
     def _velocity_demand(self, error: np.ndarray) -> np.ndarray:
         magnitude = np.abs(error)
@@ -318,11 +379,76 @@ class JointDynamics:
     def follow(self, command: JointCommand, start_ns: int) -> None:
         """Integrate the cycle that starts at ``start_ns``, sampling ``command`` at the start of
         every sub-step (the semi-implicit Euler step then has no lag on a feasible command)."""
-        v_start = self.v
+        self.follow_cycles(command, start_ns, 1, round(self.cycle_s * 1e9))
+
+    def follow_cycles(self, command: JointCommand, start_ns: int, cycles: int,
+                      cycle_ns: int) -> None:  # fmt: skip
+        """:meth:`follow` for ``cycles`` consecutive cycles, the k-th starting at
+        ``start_ns + k cycle_ns``: the same numbers as that many :meth:`follow` calls, on
+        floats instead of 7-element arrays (a sub-step is about 20 small numpy operations of
+        1-2 us each, the same arithmetic on floats a few us in all).
+
+        Every operation is the one of :meth:`_substep` on each joint, in the same order (IEEE
+        arithmetic, ``math.sqrt``: the same results to the bit; ``test/test_lwr_driver.py``
+        compares them).
+        """
+        if cycles <= 0:
+            return
+        limits = self._limits
+        if limits is None:
+            limits = self._limits = tuple(zip(
+                self.lower.tolist(), self.upper.tolist(), self.velocity_limit.tolist(),
+                (-self.velocity_limit).tolist(), self.acceleration_limit.tolist(),
+                (-self.acceleration_limit).tolist(), self._linear_error.tolist(),
+                (0.5 * self._linear_error).tolist(), (2.0 * self._braking).tolist(),
+                strict=True))  # fmt: skip
+        gain, velocity_gain, h = self._position_gain, self._velocity_gain, self._h
         h_ns = self.cycle_s * 1e9 / self._substeps
-        for i in range(self._substeps):
-            self._substep(*command.sample(start_ns + round(i * h_ns)))
-        self.a = (self.v - v_start) / self.cycle_s
+        offsets = [round(i * h_ns) for i in range(self._substeps)]
+        sqrt = math.sqrt
+        q, v = self.q.tolist(), self.v.tolist()
+        if command.holds_position(q) and all(x == 0.0 and math.copysign(1.0, x) > 0.0
+                                             for x in v):  # fmt: skip
+            # At rest at a constant command: every operation below gives its input back (the
+            # error is +0.0, so are the demand, the acceleration and the velocity, and q + 0.0
+            # is q for a q that is not -0.0): nothing moves, in any number of cycles.
+            self.a = np.zeros_like(self.q)
+            return
+        v_start = v
+        for k in range(cycles):
+            cycle_start = start_ns + k * cycle_ns
+            v_start = v
+            for offset in offsets:
+                q_c, v_c, a_c = command.sample_values(cycle_start + offset)
+                new_q, new_v = [], []
+                for qj, vj, qcj, vcj, acj, (low, high, vmax, vmin, amax, amin, linear, half,
+                                           braking2) in zip(q, v, q_c, v_c, a_c, limits,
+                                                            strict=True):
+                    error = qcj - qj
+                    magnitude = abs(error)
+                    if magnitude <= linear:
+                        demand = gain * error
+                    else:
+                        far = sqrt(braking2 * max(magnitude - half, 0.0))
+                        demand = far if error > 0.0 else -far
+                    demand = vcj + demand
+                    demand = vmax if demand > vmax else (vmin if demand < vmin else demand)
+                    acceleration = acj + velocity_gain * (demand - vj)
+                    acceleration = (amax if acceleration > amax else
+                                    (amin if acceleration < amin else acceleration))  # fmt: skip
+                    vj = vj + h * acceleration
+                    vj = vmax if vj > vmax else (vmin if vj < vmin else vj)
+                    qj = qj + h * vj
+                    if qj < low:
+                        qj, vj = low, 0.0
+                    elif qj > high:
+                        qj, vj = high, 0.0
+                    new_q.append(qj)
+                    new_v.append(vj)
+                q, v = new_q, new_v
+        cycle_s = self.cycle_s
+        self.q, self.v = np.array(q), np.array(v)
+        self.a = np.array([(b - a) / cycle_s for a, b in zip(v_start, v, strict=True)])
 
     def _substep(self, q_command: np.ndarray, v_command: np.ndarray, a_command: np.ndarray) -> None:
         q, v, h = self.q, self.v, self._h

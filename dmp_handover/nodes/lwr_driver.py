@@ -193,6 +193,10 @@ class LwrDriver(Node):
             values["damping_ratio"],
         )
         self._feedforward = bool(values["velocity_feedforward"])
+        # a joint at its speed or acceleration limit (to round-off), for the diagnostics
+        self._limit_values = (self.dynamics.lower.tolist(), self.dynamics.upper.tolist(),
+                              (self.dynamics.velocity_limit * (1.0 - 1e-9)).tolist(),
+                              (self.dynamics.acceleration_limit * (1.0 - 1e-6)).tolist())
         self._max_catch_up_ns = round(float(values["max_catch_up_s"]) * 1e9)
         self._command = JointCommand.setpoint(q0)
         self._time_ns: int | None = None  # the time of self.dynamics' state
@@ -337,12 +341,14 @@ class LwrDriver(Node):
             return
         limit = max(1, self._max_catch_up_ns // self._cycle_ns)
         skipped = cycles > limit
-        for _ in range(min(cycles, limit)):
-            if self._feedforward:
-                self.dynamics.follow(self._command, self._time_ns)
-            else:
+        if self._feedforward:  # the catch-up cycles in one call (on floats: see follow_cycles)
+            self.dynamics.follow_cycles(self._command, self._time_ns, min(cycles, limit),
+                                        self._cycle_ns)  # fmt: skip
+            self._time_ns += min(cycles, limit) * self._cycle_ns
+        else:
+            for _ in range(min(cycles, limit)):
                 self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
-            self._time_ns += self._cycle_ns
+                self._time_ns += self._cycle_ns
         jump_s = 0.0
         if skipped:
             jump_s = (now_ns - self._time_ns) * 1e-9
@@ -356,12 +362,14 @@ class LwrDriver(Node):
     def _count_limits(self) -> None:
         """Count the callbacks that end with a joint at a position, speed or acceleration
         limit of the simulated arm (the command asked for more than the arm can do)."""
-        d, counts = self.dynamics, self._window_counts
-        if np.any(d.q <= d.lower) or np.any(d.q >= d.upper):
+        d, counts = self.dynamics, self._window_counts  # on floats: 7 joints, 3 questions
+        lower, upper, speed, acceleration = self._limit_values
+        if any(q <= low or q >= high for q, low, high in zip(d.q.tolist(), lower, upper,
+                                                              strict=True)):  # fmt: skip
             counts["at_position_limit"] += 1
-        if np.any(np.abs(d.v) >= d.velocity_limit * (1.0 - 1e-9)):
+        if any(abs(v) >= top for v, top in zip(d.v.tolist(), speed, strict=True)):
             counts["at_velocity_limit"] += 1
-        if np.any(np.abs(d.a) >= d.acceleration_limit * (1.0 - 1e-6)):
+        if any(abs(a) >= top for a, top in zip(d.a.tolist(), acceleration, strict=True)):
             counts["at_acceleration_limit"] += 1
 
     def _diagnose_loop(self) -> tuple[int, str, dict[str, Any]]:
@@ -439,13 +447,13 @@ class LwrDriver(Node):
         self._joint_state.velocity = self.dynamics.v.tolist()
         self.joint_state_publisher.publish(self._joint_state)
         T = self.kinematics.forward(self.dynamics.q)
-        quaternion = pin.Quaternion(T[:3, :3])
         header = self._pose.header
         header.stamp.sec, header.stamp.nanosec = stamp.sec, stamp.nanosec
         position, orientation = self._pose.pose.position, self._pose.pose.orientation
-        position.x, position.y, position.z = float(T[0, 3]), float(T[1, 3]), float(T[2, 3])
-        orientation.x, orientation.y = float(quaternion.x), float(quaternion.y)
-        orientation.z, orientation.w = float(quaternion.z), float(quaternion.w)
+        position.x, position.y, position.z = T[:3, 3].tolist()
+        # pinocchio's (Eigen's) coefficients are x, y, z, w
+        orientation.x, orientation.y, orientation.z, orientation.w = (
+            pin.Quaternion(T[:3, :3]).coeffs().tolist())  # fmt: skip
         self.pose_publisher.publish(self._pose)
 
 

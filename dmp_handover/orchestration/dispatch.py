@@ -12,6 +12,10 @@ an rclpy release changes it):
 - ``Subscription.callback``, ``.msg_type``, ``.qos_profile``, ``.raw``, ``.topic_name``;
   ``Timer.callback``, ``.is_ready()``, ``.time_until_next_call()``, ``.timer_period_ns``
   (read and set) and ``.reset()``, which restarts the period from now;
+- ``Timer.clock`` with ``clock_type`` and ``ros_time_is_active``: a timer on an active ROS
+  clock (simulated time) becomes ready only when that clock is set (a time source's
+  ``/clock`` callback); ``Node.add_post_set_parameters_callback`` reports parameter changes
+  (``use_sim_time``);
 - an executor's call of a timer moves its next due time on by one period, or by as many whole
   periods as bring it past now when it is late (rcl's ``rcl_timer_call``): the dispatcher does
   the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
@@ -30,7 +34,8 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from dmp_handover.errors import InputError
-from dmp_handover.orchestration.cdr import exact_cdr
+from dmp_handover.orchestration.cdr import cdr_writer, exact_cdr
+from dmp_handover.orchestration.copying import NotCanonical, message_copier
 
 #: Bound on the callbacks one :meth:`Graph.spin_until_idle` may run (a graph that never goes
 #: idle, e.g. a zero-period timer, is a configuration error, reported instead of hanging).
@@ -141,15 +146,25 @@ class DirectDispatcher:
       entities), and then runs them: a timer is called if still ready, a
       subscription takes its oldest message. What a round publishes is handled in the next
       rounds, as a message that arrives after the executor's wait is handled after its next
-      wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do.
+      wait. :meth:`spin_until_idle` runs rounds until one finds nothing to do. A timer on
+      simulated time found not ready is not asked again until a time source has taken a
+      ``/clock`` message or a node's parameters changed (nothing else moves that clock; a
+      timer's period shortened by a callback is seen then); timers on other clocks are asked
+      every round.
     - **Messages.** ``publish`` of the nodes' publishers, while the dispatcher runs, puts a
       message in the queue of every subscription of the nodes on the same topic, of the same
       type and with a compatible QoS (``rclpy.qos.qos_check_compatible``), kept to that
       subscription's history depth; nothing goes over DDS. A raw subscription gets the CDR
-      bytes (:func:`~dmp_handover.orchestration.cdr.serialize_cdr`); a typed one its own copy
-      (those bytes deserialised), so a publisher may refill its message object after
-      ``publish`` as rclpy allows; the nodes' time sources get ``/clock`` messages as they are
-      (they only read them). Bytes published (``bag_replay``) are deserialised for typed
+      bytes (those of :func:`~dmp_handover.orchestration.cdr.serialize_cdr`, packed from the
+      fields by :func:`~dmp_handover.orchestration.cdr.cdr_writer` where it can: the same
+      message in the same length, 3-4x cheaper; only the padding bytes, which rclpy leaves
+      uninitialised, differ); a typed one its own copy, made at ``publish``, so a publisher
+      may refill its message object after ``publish`` as rclpy allows. The copy is what those
+      bytes deserialise to, made directly from the fields
+      (:func:`~dmp_handover.orchestration.copying.message_copier`, 10-25x cheaper than the CDR
+      round trip), or by the round trip where a field holds a value of another type than the
+      round trip gives back. The nodes' time sources get ``/clock`` messages as they are (they
+      only read them). Bytes published (``bag_replay``) are deserialised for typed
       subscriptions. After :meth:`close`, ``publish`` goes to DDS again.
     - **Services** are called with :meth:`call_service`. Clients, guard conditions and
       waitables (QoS events) of the nodes are not run, and a callback that takes message info
@@ -184,10 +199,17 @@ class DirectDispatcher:
         self._queues: dict[Any, deque] = {}
         # per node: (timers, ((subscription, its queue), ...))
         self._plan: tuple[tuple[tuple[Any, ...], tuple[tuple[Any, deque], ...]], ...] = ()
-        self._targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        # per publisher: (queue, raw, message type, trusted, copier) of each matched subscription
+        self._targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
+        self._writers: dict[type, Any] = {}  # message type -> its CDR writer (or None)
         self._serialize, self._deserialize = serialize_message, deserialize_message
         self._invalid_handle = InvalidHandle
         self._generation = 0  # tables rebuilt so many times
+        self._epoch = 0  # bumped whenever simulated time may have changed
+        self._simulated_timers: set[Any] = set()
+        self._not_ready_at: dict[Any, int] = {}
+        self._time_subscriptions: frozenset[Any] = frozenset()
+        self._reclassify = False
         self._closed = False
         self.callbacks_run = 0
         for node in nodes:
@@ -260,6 +282,7 @@ class DirectDispatcher:
                 "(create it with dispatcher.create_node(cls, ...) or build_graph(direct=True))"
             )
         self._nodes.append(node)
+        node.add_post_set_parameters_callback(self._on_parameters_set)
         self._rebuild()
 
     # -- routing tables ---------------------------------------------------------------------
@@ -288,7 +311,11 @@ class DirectDispatcher:
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
             plan.append((tuple(node.timers), tuple(subscriptions)))
-        targets: dict[Any, tuple[tuple[deque, bool, type, bool], ...]] = {}
+        self._time_subscriptions = frozenset(
+            sub for node in self._nodes for sub in node.subscriptions
+            if isinstance(getattr(sub.callback, "__self__", None), TimeSource)
+        )  # fmt: skip
+        targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:
                 matched = []
@@ -299,9 +326,13 @@ class DirectDispatcher:
                     if compatible == QoSCompatibility.ERROR:
                         continue
                     trusted = isinstance(getattr(sub.callback, "__self__", None), TimeSource)
-                    matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted))
+                    copier = None if sub.raw or trusted else message_copier(sub.msg_type)
+                    matched.append((queues[sub], bool(sub.raw), sub.msg_type, trusted, copier))
                 targets[pub] = tuple(matched)
+                if any(raw for _q, raw, *_rest in matched):
+                    self._writers.setdefault(pub.msg_type, cdr_writer(pub.msg_type))
         self._queues, self._plan, self._targets = queues, tuple(plan), targets
+        self._classify_timers()
 
     def _publish(self, pub: Any, msg: Any) -> None:
         if isinstance(msg, pub.msg_type):
@@ -310,13 +341,57 @@ class DirectDispatcher:
             data = msg
         else:  # as rclpy's Publisher.publish
             raise TypeError(f"Expected {pub.msg_type}, got {type(msg)}")
-        for queue, raw, msg_type, trusted in self._targets.get(pub, ()):
-            if trusted and data is None:
-                queue.append(msg)
-                continue
+        for queue, raw, msg_type, trusted, copier in self._targets.get(pub, ()):
+            if data is None and not raw:
+                if trusted:
+                    queue.append(msg)
+                    continue
+                if copier is not None:
+                    try:
+                        queue.append(copier(msg))  # what the bytes below deserialise to
+                        continue
+                    except NotCanonical:
+                        pass
             if data is None:  # the bytes DDS would carry: a snapshot of the message now
-                data = exact_cdr(self._serialize(msg), msg)
+                data = self._cdr(msg)
             queue.append(data if raw else self._deserialize(data, msg_type))
+
+    def _classify_timers(self) -> None:
+        """Which timers run on simulated time (a ROS-time clock with ``/clock`` active): their
+        readiness changes only when a time source takes a ``/clock`` message (or a parameter
+        changes, e.g. ``use_sim_time``), so one seen not ready need not be asked again before
+        then. The others (steady, system time) are asked every round."""
+        from rclpy.clock import ClockType
+
+        simulated = set()
+        for timers, _subscriptions in self._plan:
+            for timer in timers:
+                try:
+                    clock = timer.clock
+                    if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:
+                        simulated.add(timer)
+                except self._invalid_handle:
+                    continue
+        self._simulated_timers = simulated
+        self._not_ready_at = {}  # simulated timer -> the clock epoch it was seen not ready in
+        self._epoch += 1
+
+    def _on_parameters_set(self, _parameters: Any) -> None:
+        """A node's parameters changed (``use_sim_time`` among them, perhaps): ask every
+        timer again."""
+        self._reclassify = True
+
+    def _cdr(self, msg: Any) -> bytes:
+        """The CDR bytes of ``msg``: packed from its fields by the type's writer, or by rclpy
+        (cut to their exact length) for a type without one or a value the writer leaves to
+        rclpy's conversion."""
+        writer = self._writers.get(type(msg))
+        if writer is not None:
+            try:
+                return writer(msg)
+            except NotCanonical:
+                pass
+        return exact_cdr(self._serialize(msg), msg)
 
     # -- running --------------------------------------------------------------------------------
     def spin_round(self) -> int:
@@ -324,19 +399,28 @@ class DirectDispatcher:
         if self._closed:
             raise RuntimeError("dispatcher closed")
         invalid = self._invalid_handle
+        if self._reclassify:
+            self._reclassify = False
+            self._classify_timers()
         generation = self._generation
+        epoch, simulated, not_ready_at = self._epoch, self._simulated_timers, self._not_ready_at
         batch: list[tuple[Any, deque | None]] = []  # (timer, None) or (subscription, queue)
         for timers, subscriptions in self._plan:
             for timer in timers:
+                if not_ready_at.get(timer) == epoch:
+                    continue  # simulated time has not moved since it was not ready
                 try:
                     if timer.is_ready():
                         batch.append((timer, None))
+                    elif timer in simulated:
+                        not_ready_at[timer] = epoch
                 except invalid:  # destroyed
                     continue
             for sub, queue in subscriptions:
                 if queue:
                     batch.append((sub, queue))
         ran = 0
+        time_subscriptions = self._time_subscriptions
         for entity, queue in batch:
             if queue is not None:  # a subscription and its queue
                 if not queue or (
@@ -344,6 +428,8 @@ class DirectDispatcher:
                 ):
                     continue  # emptied, or its subscription destroyed by an earlier callback
                 _run_callback(entity.callback, queue.popleft())
+                if entity in time_subscriptions:
+                    self._epoch += 1  # a node's clock moved: its timers may be due
             else:  # a timer
                 try:
                     if not entity.is_ready():  # cancelled meanwhile
@@ -398,6 +484,11 @@ class DirectDispatcher:
         if self._closed:
             return
         self._closed = True
+        for node in self._nodes:
+            try:
+                node.remove_post_set_parameters_callback(self._on_parameters_set)
+            except ValueError:  # already removed
+                pass
         self._queues.clear()
         self._targets = {}
         self._plan = ()
