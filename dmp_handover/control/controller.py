@@ -76,10 +76,25 @@ from dmp_handover.control.dmp_config import (
     relearn,
     resolve_dmp_file,
 )
-from dmp_handover.control.motion_clock import ClockedMotion, GoalHistory, grid_period
+from dmp_handover.control.goal_model import (
+    GOAL_MODEL_KEY,
+    TIMING_KEY,
+    GoalModel,
+    GoalModelConfig,
+    check_option,
+    exchange_lag_of,
+)
+from dmp_handover.control.motion_clock import (
+    ArrivalHistory,
+    ClockedMotion,
+    Coupling,
+    GoalHistory,
+    grid_period,
+)
 from dmp_handover.control.rate import RateMonitor
 from dmp_handover.dmp import DMP, GoalVelocityEstimator
 from dmp_handover.dmp.formulations import FORMULATIONS
+from dmp_handover.dmp.timing import TimingCoupler, demonstration_arrival
 from dmp_handover.perception import OnsetDetector
 from dmp_handover.safety import EnvelopeStatus, SafetyEnvelope, SafetyLimits
 from dmp_handover.transforms import quaternion_from_matrix
@@ -89,7 +104,8 @@ ORIENTATIONS = ("palm", "full", "free")
 #: Formulations of the DMP core.
 FORMULATION_NAMES = tuple(FORMULATIONS)
 #: Parameters that apply to a whole motion: refused while one runs (accepted once reached).
-MOTION_PARAMETERS = (*DMP_PARAMETERS, "dmp_file", "orientation", "exchange_offset")
+MOTION_PARAMETERS = (*DMP_PARAMETERS, "dmp_file", "orientation", "exchange_offset",
+                     GOAL_MODEL_KEY, TIMING_KEY)  # fmt: skip
 #: A cycle whose period exceeds this many nominal periods is counted late (it took the place of
 #: a missed tick); the motion's time is the clock's time either way.
 LATE_PERIODS = 1.5
@@ -181,6 +197,12 @@ class ControllerConfig:
 
     ``exchange_offset``: None takes the DMP file's (``metadata["exchange_offset"]``, zero when
     absent); 3 values (m, ``lwr_base``) override it.
+
+    ``goal_model`` (``observed``: the paper, the hand as observed; ``predicted``: the predicted
+    end of the partner's reach) and ``timing`` (``fixed``: the paper, the demonstration's tau;
+    ``coupled``: tau adapted to the partner's predicted arrival and, with ``auto_start``, the
+    start too), :mod:`dmp_handover.control.goal_model`: None takes the DMP file's
+    (``metadata["goal_model"]``, ``metadata["timing"]``), the paper's when absent.
     """
 
     rate_hz: float = 500.0
@@ -192,8 +214,13 @@ class ControllerConfig:
     onset_duration_s: float = 0.1
     orientation: str = "free"
     exchange_offset: tuple[float, float, float] | None = None
+    goal_model: str | None = None
+    timing: str | None = None
 
     def __post_init__(self) -> None:
+        for name in (GOAL_MODEL_KEY, TIMING_KEY):
+            if getattr(self, name) is not None:
+                check_option(name, getattr(self, name))
         if self.orientation not in ORIENTATIONS:
             raise ValueError(
                 f"orientation: expected one of {', '.join(ORIENTATIONS)}, got {self.orientation!r}"
@@ -216,7 +243,7 @@ class ControllerConfig:
 #: Settings :meth:`HandoverController.reconfigure` takes (others are fixed at construction).
 RUNTIME_SETTINGS = (
     "goal_timeout_s", "joint_state_timeout_s", "auto_start", "onset_speed_mps",
-    "onset_duration_s", "orientation", "exchange_offset",
+    "onset_duration_s", "orientation", "exchange_offset", GOAL_MODEL_KEY, TIMING_KEY,
 )  # fmt: skip
 
 
@@ -265,6 +292,8 @@ class HandoverController:
         self._joint_names = list(kinematics.joint_names)
         self._estimator = GoalVelocityEstimator(3, cutoff_hz=self.config.goal_velocity_cutoff_hz)
         self._goals = GoalHistory()
+        self._arrivals = ArrivalHistory()
+        self._goal_model, self._timing, self._arrival_u = self._new_goal_model()
         self._onset = self._new_onset_detector()
         self.rate = RateMonitor()
         self._events: list[Event] = []
@@ -364,6 +393,24 @@ class HandoverController:
         return self._goal_velocity.copy()
 
     @property
+    def goal_model(self) -> str:
+        """The goal model in force (``observed``, ``predicted``): the setting, else the DMP
+        file's, else the paper's."""
+        return self._goal_model.config.kind
+
+    @property
+    def timing(self) -> str:
+        """The timing in force (``fixed``, ``coupled``): the setting, else the DMP file's, else
+        the paper's."""
+        return self._timing
+
+    @property
+    def goal_estimate(self):
+        """The goal model's latest :class:`~dmp_handover.control.goal_model.GoalEstimate`
+        (point, uncertainty, predicted arrival), None before the first hand."""
+        return self._estimate
+
+    @property
     def exchange_offset(self) -> np.ndarray:
         """The offset added to the hand for the next motion's goal, m (``lwr_base``)."""
         return self._config_offset.copy()
@@ -423,6 +470,28 @@ class HandoverController:
             direction=(-1.0, 0.0, 0.0),
         )
 
+    def _new_goal_model(self) -> tuple[GoalModel, str, float]:
+        """The goal model, the timing and the DMP's arrival (normalised time) of the options
+        in force (settings, else the DMP file's metadata, else the paper's)."""
+        metadata = self._dmp.metadata or {}
+        kind = self.config.goal_model or metadata.get(GOAL_MODEL_KEY) or "observed"
+        timing = self.config.timing or metadata.get(TIMING_KEY) or "fixed"
+        check_option(GOAL_MODEL_KEY, kind)
+        check_option(TIMING_KEY, timing)
+        coupled = timing == "coupled"
+        model = GoalModel(3, GoalModelConfig(kind=kind, predict_arrival=coupled,
+                                             exchange_lag_s=exchange_lag_of(metadata)))
+        arrival_u = demonstration_arrival(self._dmp.demo_t, self._dmp.demo_y) if coupled else 1.0
+        self._arrivals.clear()
+        self._estimate = None
+        return model, timing, arrival_u
+
+    def _should_start_coupled(self, sampled: float) -> bool:
+        """``auto_start`` with ``timing: coupled``: the partner's predicted arrival (plus the
+        exchange lag) is no farther than the DMP's own time to arrive (tau0 u_a)."""
+        arrival = math.nan if self._estimate is None else self._estimate.arrival_time
+        return math.isfinite(arrival) and sampled >= arrival - self._dmp.tau * self._arrival_u
+
     def _configured_offset(self) -> np.ndarray:
         if self.config.exchange_offset is not None:
             return np.array(self.config.exchange_offset, dtype=float)
@@ -433,6 +502,11 @@ class HandoverController:
         if dmp.n_dims != 3:
             raise ValueError(f"dmp: expected a 3-D (x, y, z) DMP, got {dmp.n_dims}-D")
         exchange_offset_of(dmp)
+        metadata = dmp.metadata or {}
+        for key in (GOAL_MODEL_KEY, TIMING_KEY):
+            if metadata.get(key) is not None:
+                check_option(key, metadata[key])
+        exchange_lag_of(metadata)
 
     @staticmethod
     def _fresh(received_s: float | None, timeout_s: float, now: float) -> bool:
@@ -461,7 +535,15 @@ class HandoverController:
         if offset is not self._goals_offset:
             self._goals.clear()
             self._goals_offset = offset
-        goal, clamped = self._workspace.clamp(hand + offset)
+        # The velocity estimate, the onset and the goal model use the capture time: arrival
+        # times carry the transport's jitter. All restart on a time going back.
+        sampled = float(stamp) if stamp else float(now)
+        point = hand
+        if self._goal_model.predictor is not None:  # refit on a new sample, not every cycle
+            self._estimate = self._goal_model.update(sampled, hand)
+            point = self._estimate.point
+            self._arrivals.append(float(now), self._estimate.arrival_time)
+        goal, clamped = self._workspace.clamp(point + offset)
         if clamped:
             self._emit(
                 "warning",
@@ -469,17 +551,17 @@ class HandoverController:
                 f"{np.round(goal, 3).tolist()}",
                 "goal_clamped",
             )
-        # The velocity estimate and the onset use the capture time: arrival times carry the
-        # transport's jitter. Both restart on a time going back.
-        sampled = float(stamp) if stamp else float(now)
         self._hand = hand
         self._goal = goal
         self._goal_received_s = float(now)
         self._goal_velocity = self._estimator.update(sampled, goal)
         self._goals.append(float(now), goal, self._goal_velocity)
         if self._state is State.IDLE and self.config.auto_start:
-            if self._onset.update(sampled, hand):
-                ok, message = self.start(now, "onset of the partner's hand")
+            onset = self._onset.update(sampled, hand)
+            coupled = self._timing == "coupled" and self._should_start_coupled(sampled)
+            if onset or coupled:
+                ok, message = self.start(now, "onset of the partner's hand" if onset else
+                                         "the partner's predicted arrival is near")
                 if not ok:
                     self._emit("warning", f"auto-start refused: {message}", "auto_start_refused")
                     self._onset = self._new_onset_detector()
@@ -543,7 +625,12 @@ class HandoverController:
             self._goals_offset = self._motion_offset
             self._goal = self._workspace.clamp(self._hand + self._motion_offset)[0]
             self._goals.append(self._goal_received_s, self._goal, self._goal_velocity)
-        self._motion = ClockedMotion(self._dmp, x0, now, self._grid_s, self._goals)
+        coupling = None
+        if self._timing == "coupled":
+            coupling = Coupling(TimingCoupler(float(self._dmp.tau), self._arrival_u),
+                                self._arrivals)  # fmt: skip
+        self._motion = ClockedMotion(self._dmp, x0, now, self._grid_s, self._goals,
+                                     coupling=coupling)  # fmt: skip
         if not resume:
             self._envelope.reset(q)
             self._last_stamp_s = float(now)
@@ -615,7 +702,9 @@ class HandoverController:
         if last is not None and now < last:
             self.time_jumps += 1
             self._estimator.reset()
+            self._goal_model.reset()
             self._goals.clear()
+            self._arrivals.clear()
             self._goal_received_s = None
             self._joints_received_s = None
             self.reset("time jumped back")
@@ -712,7 +801,7 @@ class HandoverController:
         return x, v, elapsed, q2, velocity
 
     def _check_reached(self, elapsed: float) -> None:
-        if elapsed < self._motion.tau or self._goal is None:
+        if not self._motion.completed(elapsed) or self._goal is None:
             return
         distance = float(np.linalg.norm(self._setpoint_x - self._goal))
         speed = float(np.linalg.norm(self._setpoint_v))
@@ -810,6 +899,8 @@ class HandoverController:
             self._config_offset = offset
         if onset_changed:
             self._onset = self._new_onset_detector()
+        if differs & {"dmp_file", GOAL_MODEL_KEY, TIMING_KEY}:
+            self._goal_model, self._timing, self._arrival_u = self._new_goal_model()
         if differs & {"dmp_file", *DMP_PARAMETERS}:
             self._emit("info", f"DMP now {formulation_label(dmp)} from {path}")
         return True, ""

@@ -36,6 +36,7 @@ import numpy as np
 
 from dmp_handover.dmp import DMP
 from dmp_handover.dmp.integrator import DMPIntegrator, integrate
+from dmp_handover.dmp.timing import TimingCoupler
 
 #: Longest grid step, s: the resolution of the goal's zero-order hold. A hand at 1.5 m/s
 #: moves 3 mm in 2 ms; the DMP, a second-order low-pass with a time constant of
@@ -125,6 +126,36 @@ class GoalHistory:
         return goal, velocity
 
 
+class ArrivalHistory:
+    """Predicted arrival times by the time they were received, read with the zero-order hold
+    of :class:`~dmp_handover.control.GoalHistory` (the last received at or before a time;
+    lookups at non-decreasing times)."""
+
+    def __init__(self, maxlen: int = 4096) -> None:
+        self._samples: deque[tuple[float, float]] = deque(maxlen=maxlen)
+
+    def __len__(self) -> int:
+        return len(self._samples)
+
+    def clear(self) -> None:
+        """Forget every arrival."""
+        self._samples.clear()
+
+    def append(self, received_s: float, arrival_s: float) -> None:
+        """A predicted arrival (s; nan: none) received at ``received_s``."""
+        self._samples.append((float(received_s), float(arrival_s)))
+
+    def at(self, t: float) -> float:
+        """The arrival received last at or before ``t`` (nan when none)."""
+        samples = self._samples
+        limit = t + TIME_TOLERANCE_S
+        while len(samples) > 1 and samples[1][0] <= limit:
+            samples.popleft()
+        if not samples or samples[0][0] > limit:
+            return math.nan
+        return samples[0][1]
+
+
 class ClockedMotion:
     """One DMP motion that started at ``start_s`` on the node clock, sampled at any time.
 
@@ -140,10 +171,16 @@ class ClockedMotion:
         Integration grid, s (:func:`grid_period`).
     goals : GoalHistory
         The goals the steps hold (shared with the controller, which appends to it).
+    coupling : Coupling, optional
+        Temporal coupling (``timing: coupled``): before each grid step tau is set from the
+        partner's predicted arrival held at the step's start
+        (:class:`~dmp_handover.dmp.timing.TimingCoupler`); None: the demonstration's tau (the
+        paper).
     """
 
     def __init__(
-        self, dmp: DMP, x0: np.ndarray, start_s: float, grid_s: float, goals: GoalHistory
+        self, dmp: DMP, x0: np.ndarray, start_s: float, grid_s: float, goals: GoalHistory,
+        coupling: Coupling | None = None,
     ) -> None:
         latest = goals.latest()
         self._integrator: DMPIntegrator = dmp.start(
@@ -157,6 +194,23 @@ class ClockedMotion:
         self._before = (x, np.zeros_like(x))  # state at t_{k-1} (at t_0 before any step)
         self._after = (x, np.zeros_like(x))  # state at t_k
         self.tau = float(dmp.tau)
+        self.coupling = coupling
+
+    @property
+    def normalised_time(self) -> float:
+        """Normalised time u of the integrator (t / tau at the demonstration's tau)."""
+        return self._integrator.normalised_time
+
+    @property
+    def current_tau(self) -> float:
+        """The tau in force (s): :attr:`tau` unless coupled."""
+        return self._integrator.tau
+
+    def completed(self, elapsed: float) -> bool:
+        """Whether the motion has run its course: ``elapsed >= tau`` (u >= 1 when coupled)."""
+        if self.coupling is None:
+            return elapsed >= self.tau
+        return self._integrator.normalised_time >= 1.0 - 1e-9
 
     @property
     def grid_time(self) -> float:
@@ -178,8 +232,11 @@ class ClockedMotion:
         h = self.grid_s
         needed = math.ceil(elapsed / h - 1e-9)
         integrator, goals = self._integrator, self._goals
+        coupling = self.coupling
         while self._k < needed:
             goal, velocity = goals.at(self.start_s + self._k * h)
+            if coupling is not None:
+                coupling.apply(integrator, self.start_s + self._k * h, goal, self._after[0])
             self._before = self._after
             x = integrator.step(h, goal, velocity)
             self._after = (x, integrator.velocity)
@@ -197,6 +254,32 @@ class ClockedMotion:
         velocity = np.array([d00 * p + d10 * u + d01 * q + d11 * w
                              for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
         return position, velocity, elapsed
+
+
+class Coupling:
+    """What couples a :class:`ClockedMotion`'s tau to the partner (``timing: coupled``).
+
+    Parameters
+    ----------
+    coupler : TimingCoupler
+        The bounded, rate-limited tau (:mod:`dmp_handover.dmp.timing`).
+    arrivals : ArrivalHistory
+        The partner's predicted arrival times as received (shared with their producer).
+    """
+
+    def __init__(self, coupler: TimingCoupler, arrivals: ArrivalHistory) -> None:
+        self.coupler = coupler
+        self.arrivals = arrivals
+
+    def apply(self, integrator: DMPIntegrator, t: float, goal: np.ndarray,
+              x: np.ndarray) -> None:  # fmt: skip
+        """Set the integrator's tau for the step from ``t`` (s): the coupler's tau for the
+        arrival held at ``t``, the distance from ``x`` to ``goal`` bounding it."""
+        distance = math.sqrt(sum((a - b) ** 2 for a, b in zip(goal.tolist(), x.tolist(),
+                                                               strict=True)))  # fmt: skip
+        tau = self.coupler.update(t, integrator.normalised_time, distance, self.arrivals.at(t))
+        if tau != integrator.tau:
+            integrator.set_tau(tau)
 
 
 def motion_path(

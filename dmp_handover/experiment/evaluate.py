@@ -33,6 +33,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -40,13 +41,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from dmp_handover.control.controller import ControllerConfig
 from dmp_handover.control.dmp_config import exchange_offset_of as controller_offset
+from dmp_handover.control.goal_model import (
+    GoalEstimate,
+    GoalModel,
+    GoalModelConfig,
+    exchange_lag_of,
+)
 from dmp_handover.control.motion_clock import (
     TIME_TOLERANCE_S,
+    ArrivalHistory,
     ClockedMotion,
+    Coupling,
     GoalHistory,
     motion_path,
 )
 from dmp_handover.dmp import GoalVelocityEstimator
+from dmp_handover.dmp.timing import TimingCoupler, demonstration_arrival
 from dmp_handover.errors import InputError, RecordingError
 from dmp_handover.experiment import metrics, report
 from dmp_handover.experiment.learn import (
@@ -68,10 +78,12 @@ from dmp_handover.experiment.settings import (  # noqa: F401 - importable from h
 )
 from dmp_handover.experiment.variants import (
     DMP_VARIANTS,
+    OPTION_VARIANTS,
     REPLAY,
     VARIANTS,
     WITH_GOAL_VELOCITY,
     formulation_of,
+    options_of,
 )
 
 #: The DMP formulations of the experiment (:data:`~.variants.DMP_VARIANTS`).
@@ -111,6 +123,14 @@ class Trial:
     partner_peak_speed: float  # receiver's peak speed over [onset, exchange] (m/s, low-passed)
     already_moving: bool = False  # the receiver moved from the first sample on
     pair: int | None = None  # the recording's pair of people (info "pair"), if known
+
+    @cached_property
+    def giver_estimates(self) -> list[GoalEstimate]:
+        """The ``predicted`` goal model run causally on the giver's hand, one estimate per
+        sample (no exchange lag: it is the demonstration's, added by the caller); computed
+        once per trial (about a millisecond per sample) and shared by every design."""
+        model = GoalModel(self.giver.shape[1], GoalModelConfig(kind="predicted"))
+        return model.update_many(self.t_giver, self.giver)
 
 
 @dataclass(frozen=True)
@@ -391,20 +411,23 @@ def _run(dmp, inputs: _DriveInputs, x0: NDArray) -> DrivenPath:
 
 
 def formulation_dmps(base, settings: DmpSettings) -> dict:
-    """The four DMPs of the experiment relearned from the base DMP's demonstration.
+    """The DMPs of the experiment relearned from the base DMP's demonstration.
 
     ``original`` (eq 1-4), ``bio`` (eq 5) and ``decoupled`` (eq 7-10) run with kv = 0;
-    ``decoupled_kv`` is the decoupled DMP with the velocity term of eq 11.
+    ``decoupled_kv`` is the decoupled DMP with the velocity term of eq 11, and the option
+    variants (:data:`~.variants.OPTION_VARIANTS`) run that same DMP.
     """
     common = dict(K=settings.K, D=settings.D, alpha=settings.alpha, mu=settings.mu,
                   sigma=settings.sigma, n_basis=settings.n_basis)
-    return {
+    dmps = {
         name: base.with_parameters(
             formulation=formulation_of(name),
             kv=settings.kv if name == WITH_GOAL_VELOCITY else 0.0, **common,
         )
         for name in DMP_VARIANTS
     }
+    # the options run decoupled_kv (eq 7-11) with another goal model or timing
+    return dmps | {name: dmps[WITH_GOAL_VELOCITY] for name in OPTION_VARIANTS}
 
 
 def run_trial(dmp, trial: Trial, formulation: str, dt: float = DEFAULT_DT,
@@ -446,31 +469,89 @@ class TrialPlan:
     x0: NDArray
     held: _DriveInputs  # goal velocity zero (kv = 0 formulations)
     estimated: _DriveInputs | None  # goal velocity estimated (decoupled_kv), if planned
+    #: goal_model "predicted": the predicted exchange point plus the offset, with its estimated
+    #: velocity (the option variants), if planned
+    predicted: _DriveInputs | None = None
+    #: the giver's predicted arrival plus the exchange lag (s, nan: none) after each giver
+    #: sample, at the samples' times (timing "coupled"), if planned
+    arrivals: NDArray | None = None
 
 
 def plan_trial(trial: Trial, dt: float = DEFAULT_DT, goal_velocity: bool = True,
-               goal_offset: ArrayLike | None = None) -> TrialPlan:  # fmt: skip
+               goal_offset: ArrayLike | None = None, options: bool = False,
+               exchange_lag_s: float = 0.0) -> TrialPlan:  # fmt: skip
     """The :class:`TrialPlan` of a trial (with the goal-velocity estimate if ``goal_velocity``;
-    ``goal_offset`` as for :func:`drive`)."""
+    ``goal_offset`` as for :func:`drive`; with ``options`` the predicted goals and arrivals of
+    the option variants, ``exchange_lag_s`` added to the arrivals)."""
     inputs = _drive_inputs(
         trial.t_giver, _offset(trial.giver, goal_offset), trial.onset_time, trial.end_time, dt,
         goal_velocity,
         GOAL_VELOCITY_CUTOFF_HZ, (trial.exchange_time,),
     )
+    predicted = arrivals = None
+    if options:
+        estimates = trial.giver_estimates
+        points = np.array([e.point for e in estimates])
+        predicted = _drive_inputs(
+            trial.t_giver, _offset(points, goal_offset), trial.onset_time, trial.end_time, dt,
+            True, GOAL_VELOCITY_CUTOFF_HZ, (trial.exchange_time,),
+        )
+        arrivals = np.array([e.arrival_time for e in estimates]) + float(exchange_lag_s)
     if not goal_velocity:
-        return TrialPlan(start_position(trial), inputs, None)
+        return TrialPlan(start_position(trial), inputs, None, predicted, arrivals)
     # the same times and goals with the velocity drive() holds at zero for kv = 0
     held = replace(inputs, velocities=np.zeros_like(inputs.goals))
-    return TrialPlan(start_position(trial), held, inputs)
+    return TrialPlan(start_position(trial), held, inputs, predicted, arrivals)
 
 
 def run_planned(dmp, plan: TrialPlan, formulation: str) -> DrivenPath:
-    """:func:`run_trial` from a :class:`TrialPlan` of the trial (the same path)."""
+    """:func:`run_trial` from a :class:`TrialPlan` of the trial (the same path); the option
+    variants (:data:`~.variants.OPTIONS`) as the controller runs them (:func:`run_options`)."""
+    if formulation in OPTION_VARIANTS:
+        goal_model, timing = options_of(formulation)
+        return run_options(dmp, plan, goal_model, timing)
     if formulation != "decoupled_kv":
         return _run(dmp, plan.held, plan.x0)
     if plan.estimated is None:
         raise ValueError("plan: made without the goal-velocity estimate that decoupled_kv needs")
     return _run(dmp, plan.estimated, plan.x0)
+
+
+def run_options(dmp, plan: TrialPlan, goal_model: str = "observed",
+                timing: str = "fixed") -> DrivenPath:  # fmt: skip
+    """The controller's motion with the options ``goal_model`` and ``timing``
+    (:mod:`dmp_handover.control.goal_model`) on a planned trial.
+
+    ``predicted`` takes the goals from the predicted exchange point (plus the offset, its
+    velocity estimated causally for eq 11); ``coupled`` steps the online
+    :class:`~dmp_handover.control.ClockedMotion` with its :class:`~dmp_handover.control.
+    motion_clock.Coupling` (tau set before each grid step from the arrival held at the step's
+    start, what the controller does); ``fixed`` the batch :func:`motion_path`. The paper's
+    ``("observed", "fixed")`` is ``decoupled_kv``.
+    """
+    inputs = plan.predicted if goal_model == "predicted" else plan.estimated
+    if inputs is None or (timing == "coupled" and plan.arrivals is None):
+        raise ValueError("plan: made without the inputs of the options (plan_trial(options=True))")
+    if timing == "fixed":
+        return _run(dmp, inputs, plan.x0)
+    dmp.step_table(inputs.grid_s)
+    goals = GoalHistory(maxlen=max(len(inputs.goal_times), 1))
+    arrivals = ArrivalHistory(maxlen=max(len(inputs.goal_times), 1))
+    for t, goal, velocity, arrival in zip(inputs.goal_times.tolist(), inputs.goals,
+                                          inputs.velocities, plan.arrivals.tolist(),
+                                          strict=False):  # fmt: skip
+        goals.append(t, goal, velocity)
+        arrivals.append(t, arrival)
+    coupler = TimingCoupler(float(dmp.tau), _arrival_u(dmp))
+    motion = ClockedMotion(dmp, plan.x0, inputs.t_start, inputs.grid_s, goals,
+                           coupling=Coupling(coupler, arrivals))  # fmt: skip
+    path = np.array([motion.sample(t)[0] for t in inputs.times.tolist()])
+    return DrivenPath(inputs.times, path)
+
+
+def _arrival_u(dmp) -> float:
+    """Normalised time at which a DMP's demonstration arrives (:func:`demonstration_arrival`)."""
+    return demonstration_arrival(dmp.demo_t, dmp.demo_y, ARRIVAL_TOLERANCE_M)
 
 
 def approach_part(trial: Trial, path: DrivenPath) -> DrivenPath:
@@ -596,8 +677,11 @@ def evaluate_trials(
 
     offset = exchange_offset_of(base) if goal_offset is None else np.asarray(goal_offset, float)
     if plans is None:
-        plans = [plan_trial(t, dt, goal_velocity=WITH_GOAL_VELOCITY in formulations,
-                            goal_offset=offset) for t in trials]  # fmt: skip
+        options = any(f in OPTION_VARIANTS for f in formulations)
+        lag = exchange_lag_of(base.metadata) if options else 0.0
+        plans = [plan_trial(t, dt, goal_velocity=options or WITH_GOAL_VELOCITY in formulations,
+                            goal_offset=offset, options=options, exchange_lag_s=lag)
+                 for t in trials]  # fmt: skip
     if len(plans) != len(trials):
         raise ValueError(f"plans: expected one per trial ({len(trials)}), got {len(plans)}")
     dmps = formulation_dmps(base, settings)

@@ -12,6 +12,7 @@ file it loads must hold the shape with the robot's axes; the frame name is store
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,6 +161,34 @@ class Demonstration:
     #: where the robot's hand must be relative to the observed hand (the object between them).
     exchange_offset: NDArray = field(default_factory=lambda: np.zeros(3))
     already_moving: bool = False  # the hand moved from the recording's first sample on
+    #: The partner's hand up to the exchange (s on the recording's clock; m, lwr_base): what
+    #: the exchange lag of the coupled timing is learned from (:func:`exchange_lag`).
+    partner_t: NDArray | None = None
+    partner_positions: NDArray | None = None
+
+
+def exchange_lag(demo: Demonstration) -> float:
+    """The exchange lag of a demonstration (s): its exchange time minus the partner's predicted
+    arrival, the median over the reach of the causal predictions
+    (:class:`~dmp_handover.control.goal_model.GoalModel`) that were reliable; 0 without any.
+
+    ``timing: coupled`` adds it to the partner's predicted arrival: the taker takes the object
+    that long after the giver's hand arrives (the transfer, and the prediction's own bias).
+    Clipped to :data:`~dmp_handover.control.goal_model.MAX_EXCHANGE_LAG_S`.
+    """
+    from dmp_handover.control.goal_model import MAX_EXCHANGE_LAG_S, GoalModel, GoalModelConfig
+
+    if demo.partner_t is None or demo.partner_positions is None:
+        return 0.0
+    inside = demo.partner_t <= demo.end_time + 1e-9
+    model = GoalModel(3, GoalModelConfig(kind="observed", predict_arrival=True))
+    arrivals = [e.arrival_time for e in model.update_many(demo.partner_t[inside],
+                                                          demo.partner_positions[inside])
+                if math.isfinite(e.arrival_time)]  # fmt: skip
+    if not arrivals:
+        return 0.0
+    lag = demo.end_time - float(np.median(arrivals))
+    return float(np.clip(lag, -MAX_EXCHANGE_LAG_S, MAX_EXCHANGE_LAG_S))
 
 
 def exchange_time_of(rec) -> tuple[float, str]:
@@ -268,6 +297,8 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
         frame_in_mocap=frame,
         exchange_offset=offset,
         already_moving=reach.already_moving,
+        partner_t=partner.t,
+        partner_positions=partner_xyz,
     )
 
 
@@ -296,6 +327,8 @@ def learn_demonstration(demo: Demonstration, settings: DmpSettings | None = None
     s = DEFAULT_SETTINGS if settings is None else settings
     metadata = dict(metadata or {})
     metadata.setdefault("exchange_offset", [round(float(v), 6) for v in demo.exchange_offset])
+    if "exchange_lag_s" not in metadata:
+        metadata["exchange_lag_s"] = round(exchange_lag(demo), 4)
     return DMP.learn(
         demo.t,
         demo.positions,
