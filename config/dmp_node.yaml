@@ -16,4 +16,6 @@
     auto_start: true              # start when the hand starts moving toward the robot
     onset_speed_mps: 0.15         # onset: speed toward the robot (m/s) ...
     onset_duration_s: 0.1         # ... held for this long (s)
+    goal_model: ""                # observed | predicted; empty: the DMP file's (none: observed)
+    timing: ""                    # fixed | coupled; empty: the DMP file's (none: fixed)
     marker_rate_hz: 10.0

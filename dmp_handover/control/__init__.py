@@ -4,6 +4,8 @@
   start, hold and resume, parameter changes), :class:`Setpoint`, :class:`Event`;
 - :mod:`~dmp_handover.control.motion_clock`: the DMP sampled at the clock's time (tick by tick,
   or a whole known goal history at once: :func:`motion_path`, what ``evaluate`` runs);
+- :mod:`~dmp_handover.control.goal_model`: the options ``goal_model`` (observed, predicted)
+  and ``timing`` (fixed, coupled): :class:`GoalModel` on the reach predictor;
 - :mod:`~dmp_handover.control.dmp_config`: the DMP file, its gains, its exchange offset;
 - :mod:`~dmp_handover.control.rate`: the rate a loop holds.
 
@@ -34,8 +36,17 @@ from dmp_handover.control.dmp_config import (
     relearn,
     resolve_dmp_file,
 )
+from dmp_handover.control.goal_model import (
+    GOAL_MODELS,
+    TIMINGS,
+    GoalEstimate,
+    GoalModel,
+    GoalModelConfig,
+)
 from dmp_handover.control.motion_clock import (
+    ArrivalHistory,
     ClockedMotion,
+    Coupling,
     GoalHistory,
     grid_period,
     motion_path,
@@ -44,16 +55,23 @@ from dmp_handover.control.rate import RateMonitor
 
 __all__ = [
     "DMP_PARAMETERS",
+    "GOAL_MODELS",
     "LATE_PERIODS",
     "MOTION_PARAMETERS",
     "ORIENTATIONS",
     "REACHED_DISTANCE_M",
     "REACHED_SPEED_MPS",
     "RUNTIME_SETTINGS",
+    "TIMINGS",
+    "ArrivalHistory",
     "ClockedMotion",
     "ControllerConfig",
+    "Coupling",
     "Event",
+    "GoalEstimate",
     "GoalHistory",
+    "GoalModel",
+    "GoalModelConfig",
     "HandoverController",
     "HoldPhase",
     "RateMonitor",

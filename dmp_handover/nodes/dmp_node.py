@@ -50,8 +50,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from dmp_handover.control import (
     DMP_PARAMETERS,
+    GOAL_MODELS,
     ORIENTATIONS,
     RUNTIME_SETTINGS,
+    TIMINGS,
     ControllerConfig,
     HandoverController,
     RateMonitor,
@@ -215,6 +217,24 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "hand minus the giver's at the exchange), clamped into the workspace; empty: the DMP "
         "file's metadata exchange_offset (none: zero, the hand itself); applies from the next "
         "motion",
+    ),
+    ParameterSpec(
+        "goal_model", "",
+        "where the DMP's goal is: observed = the partner's hand as observed (the paper), "
+        "predicted = the end point of the partner's reach predicted from the hand so far "
+        "(a causal fit of a human reach model; the observed hand while the prediction is "
+        "unreliable), each plus exchange_offset; empty: the DMP file's metadata goal_model "
+        "(none: observed); applies from the next motion",
+        choices=("", *GOAL_MODELS),
+    ),
+    ParameterSpec(
+        "timing", "",
+        "the DMP's duration: fixed = the demonstration's tau (the paper), coupled = tau adapted "
+        "online to the partner's predicted arrival (plus the DMP file's exchange_lag_s) within "
+        "the speed and acceleration bounds of dmp.timing, and with auto_start the start when "
+        "that arrival is one nominal motion away; empty: the DMP file's metadata timing (none: "
+        "fixed); applies from the next motion",
+        choices=("", *TIMINGS),
     ),
     ParameterSpec(
         "marker_rate_hz", 10.0, "rate of the RViz markers on dmp/markers (Hz)", 0.1, 100.0,
@@ -427,7 +447,9 @@ class DmpNode(Node):
     @staticmethod
     def _check_choices(values: dict) -> None:
         for name, choices in (("formulation", FORMULATIONS), ("orientation", ORIENTATIONS),
-                              ("output", OUTPUTS), ("trajectory_stamp", TRAJECTORY_STAMPS)):
+                              ("output", OUTPUTS), ("trajectory_stamp", TRAJECTORY_STAMPS),
+                              ("goal_model", ("", *GOAL_MODELS)),
+                              ("timing", ("", *TIMINGS))):  # fmt: skip
             if values[name] not in choices:
                 raise ValueError(
                     f"{name}: expected one of {', '.join(choices)}, got {values[name]!r}"
@@ -451,6 +473,8 @@ class DmpNode(Node):
         values = {k: v for k, v in params.items() if k in names}
         offset = values.get("exchange_offset")
         values["exchange_offset"] = tuple(offset) if offset is not None and len(offset) else None
+        for name in ("goal_model", "timing"):  # empty: the DMP file's
+            values[name] = values.get(name) or None
         return ControllerConfig(**values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -464,6 +488,9 @@ class DmpNode(Node):
         changes = {k: v for k, v in changed.items() if k in known and v != self._params[k]}
         if "dmp_file" in changes:  # a new file: relearned with the gains in force
             changes.update({k: new[k] for k in DMP_PARAMETERS})
+        for name in ("goal_model", "timing"):  # empty: the DMP file's
+            if name in changes:
+                changes[name] = changes[name] or None
         ok, reason = self._controller.reconfigure(changes)
         self._log_events()
         if not ok:
