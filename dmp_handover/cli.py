@@ -13,6 +13,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+#: The controller's options (dmp_handover.control.goal_model.GOAL_MODELS, TIMINGS; written here
+#: so that --help imports nothing heavy; test_goal_model checks they agree).
+GOAL_MODELS = ("observed", "predicted")
+TIMINGS = ("fixed", "coupled")
+
 DEFAULT_OUT = Path("out")
 
 
@@ -55,7 +60,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         designs = DESIGNS if args.design == "both" else (args.design.replace("-", " "),)
         evaluation = run_pair_evaluation(
             sources, Path(args.out), designs=designs, exchange_offset=args.exchange_offset,
-            processed_scale=args.processed_scale,
+            processed_scale=args.processed_scale, variants=_variants(args.variants),
         )
         print(evaluation.report_file)
         return 0
@@ -68,8 +73,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         exchange_offset=args.exchange_offset,
         with_sweep=not args.no_sweep,
         with_figures=not args.no_figures,
+        variants=_variants(args.variants),
     )
     return 0
+
+
+def _variants(text: str | None) -> tuple[str, ...] | None:
+    """``--variants a,b``: some of the experiment's variants (ValueError naming a bad one)."""
+    from dmp_handover.experiment.variants import VARIANTS
+
+    if not text:
+        return None
+    names = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in names if v not in VARIANTS]
+    if bad or not names:
+        raise ValueError(f"--variants: expected some of {', '.join(VARIANTS)}, got {text!r}")
+    return names
 
 
 def _cmd_import_kth(args: argparse.Namespace) -> int:
@@ -92,7 +111,8 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     from dmp_handover.experiment.learn import learn_from_bag
 
     path = learn_from_bag(Path(args.bag), subject=args.subject, out_file=Path(args.out),
-                          exchange_offset=args.exchange_offset)
+                          exchange_offset=args.exchange_offset, goal_model=args.goal_model,
+                          timing=args.timing)  # fmt: skip
     print(path)
     return 0
 
@@ -174,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, default=None, help="only the first N recordings")
     p.add_argument("--no-sweep", action="store_true", help="skip the parameter sweeps")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--variants", default=None,
+                   help="comma-separated variants to run (default: all: the paper's four, the "
+                   "options predicted, coupled, predicted_coupled, and replay)")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser(
@@ -216,6 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--exchange-offset", type=float, nargs=3, metavar=("DX", "DY", "DZ"), default=None,
         help="store this exchange offset (m, lwr_base) instead of the demonstration's",
     )
+    p.add_argument("--goal-model", default=None, choices=list(GOAL_MODELS),
+                   help="store the controller's goal model (default: none stored, the paper's "
+                   "observed hand)")
+    p.add_argument("--timing", default=None, choices=list(TIMINGS),
+                   help="store the controller's timing (default: none stored, the paper's "
+                   "fixed tau); the exchange lag coupled timing needs is always stored")
     p.set_defaults(func=_cmd_learn)
 
     p = sub.add_parser("params", help="a recording's calibration as one ROS 2 parameter file "

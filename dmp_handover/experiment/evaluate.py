@@ -868,6 +868,7 @@ def run_evaluation(
     with_figures: bool = True,
     progress: bool = True,
     exchange_offset: ArrayLike | None = None,
+    variants: Sequence[str] | None = None,
 ) -> Evaluation:
     """``dmp-handover evaluate``: the paper's experiment; writes metrics.json, report.md, PNGs.
 
@@ -890,6 +891,8 @@ def run_evaluation(
     exchange_offset : array_like, shape (3,), optional
         The goal's offset from the observed hand (m, lwr_base); default the one learned from
         the demonstration (``[0, 0, 0]`` gives the paper's goal, the hand itself).
+    variants : sequence of str, optional
+        Some of :data:`~.variants.VARIANTS` (default: all).
 
     Returns
     -------
@@ -908,7 +911,8 @@ def run_evaluation(
     base = learn_demonstration(demonstration, settings)
     offset = exchange_offset_of(base) if exchange_offset is None else np.asarray(
         exchange_offset, dtype=float)
-    rows, paths = evaluate_trials(base, trials, settings, dt=dt, progress=progress,
+    rows, paths = evaluate_trials(base, trials, settings, VARIANTS if variants is None
+                                  else tuple(variants), dt=dt, progress=progress,
                                   keep_paths=True, goal_offset=offset,
                                   extra={"demo": str(demo_path), "design": "demonstration"})
     sweeps = sweep(base, trials, settings, dt, progress, offset) if with_sweep else []

@@ -353,7 +353,7 @@ def _offset3(value) -> NDArray:
 
 def learn_from_bag(
     bag: Path, subject: str = "receiver", out_file: Path = Path("out/dmp.yaml"),
-    exchange_offset=None,
+    exchange_offset=None, goal_model: str | None = None, timing: str | None = None,
 ) -> Path:
     """Learn a DMP from a recording and write its YAML (``dmp-handover learn``).
 
@@ -372,6 +372,12 @@ def learn_from_bag(
     exchange_offset : array_like, shape (3,), optional
         Stored as ``metadata["exchange_offset"]`` instead of the demonstration's (an object
         of known size); m in lwr_base.
+    goal_model, timing : str, optional
+        The controller's options to store (``metadata["goal_model"]``, ``["timing"]``,
+        :mod:`dmp_handover.control.goal_model`); None stores none (the controller then runs
+        the paper's observed goal and fixed tau unless its settings say otherwise). The
+        exchange lag of the coupled timing (``metadata["exchange_lag_s"]``,
+        :func:`exchange_lag`) is stored in any case.
 
     Returns
     -------
@@ -383,6 +389,15 @@ def learn_from_bag(
     InputError, RecordingError
         If the subject is unknown or the recording cannot be used.
     """
+    from dmp_handover.control.goal_model import GOAL_MODEL_KEY, TIMING_KEY, check_option
+
+    options = {}
+    for key, value in ((GOAL_MODEL_KEY, goal_model), (TIMING_KEY, timing)):
+        if value is not None:
+            try:
+                options[key] = check_option(key, value)
+            except ValueError as err:
+                raise InputError(str(err)) from None
     partner_of(subject)
     rec = load_for_experiment(bag)
     demo = extract_demonstration(rec, subject)
@@ -404,6 +419,10 @@ def learn_from_bag(
             demo.exchange_offset if exchange_offset is None else _offset3(exchange_offset))],
         "exchange_offset_note": "the subject's hand minus the partner's at the exchange, m in "
         "lwr_base: the goal is the observed hand plus this",
+        **options,
+        "exchange_lag_s": round(exchange_lag(demo), 4),
+        "exchange_lag_note": "the exchange time minus the partner's predicted arrival (s): "
+        "timing coupled adds it to the prediction",
         "generated_by": "dmp-handover learn",
     }
     dmp = learn_demonstration(demo, metadata=metadata)

@@ -48,6 +48,7 @@ from dmp_handover.experiment.learn import (
 )
 from dmp_handover.experiment.results import Result
 from dmp_handover.experiment.settings import DEFAULT_SETTINGS, DmpSettings
+from dmp_handover.experiment.variants import VARIANTS
 
 DESIGNS = ("within pair", "across pairs")
 _PAIR = re.compile(r"P(\d+)_S(\d+)_handover_(\d+)")
@@ -140,6 +141,7 @@ def run_pair_evaluation(
     exchange_offset: ArrayLike | None = None,
     processed_scale: float | None = None,
     progress: bool = True,
+    variants: Sequence[str] | None = None,
 ) -> PairEvaluation:
     """Within-pair and across-pair evaluation of every variant; writes metrics.json, report.md.
 
@@ -162,6 +164,8 @@ def run_pair_evaluation(
         :data:`~dmp_handover.recordings.kth.DEFAULT_PROCESSED_SCALE_M`.
     progress : bool
         Progress bars on stderr.
+    variants : sequence of str, optional
+        Some of :data:`~dmp_handover.experiment.variants.VARIANTS` (default: all).
 
     Raises
     ------
@@ -205,7 +209,8 @@ def run_pair_evaluation(
                disable=not progress, file=sys.stderr)  # fmt: skip
     for design, p, target in plan:
         result, _ = evaluate_trials(
-            bases[p], target, settings, dt=dt, goal_offset=offsets[p],
+            bases[p], target, settings, VARIANTS if variants is None else tuple(variants),
+            dt=dt, goal_offset=offsets[p],
             extra={"design": design, "demo": demos[p].name},
         )  # fmt: skip
         rows[design] += result

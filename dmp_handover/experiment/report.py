@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dmp_handover.experiment.variants import VARIANTS
+from dmp_handover.experiment.variants import OPTION_VARIANTS, OPTIONS, VARIANTS
 
 #: The variants of the tables (:data:`~dmp_handover.experiment.variants.VARIANTS`).
 FORMULATIONS = VARIANTS
@@ -562,6 +562,86 @@ def real_summary_table(results: Sequence[Mapping]) -> str:
     return markdown_table(header, rows)
 
 
+#: The rows of the options table: the paper's decoupled_kv, the options beyond it, the baseline.
+OPTION_ROWS = ("decoupled_kv", *OPTION_VARIANTS, "replay")
+#: The targets of the options (issue 16): RMSE below decoupled_kv by this fraction, |arrival
+#: error| mean, the median and worst peak speed ratio, the final error to the taker's hand.
+TARGET_RMSE_GAIN = 0.30
+TARGET_ARRIVAL_S = 0.15
+TARGET_RATIO_MEDIAN = (0.7, 1.3)
+TARGET_RATIO_WORST = 1.5
+
+
+def _option_stats(sel: Sequence[Mapping]) -> dict[str, float]:
+    arrival = [abs(r["arrival_time_error_s"]) for r in sel
+               if r["arrival_time_error_s"] is not None]  # fmt: skip
+    ratio = np.array([r["peak_speed_ratio"] for r in sel])
+    return {
+        "rmse": float(np.mean([r["rmse_m"] for r in sel])),
+        "final": float(np.mean([r["final_error_to_partner_m"] for r in sel])),
+        "arrival": float(np.mean(arrival)) if arrival else math.inf,
+        "settled": len(arrival),
+        "ratio_median": float(np.median(ratio)),
+        "ratio_worst": float(np.max(ratio)),
+    }
+
+
+def options_table(results: Sequence[Mapping]) -> str:
+    """Per option (:data:`OPTION_ROWS`): mean RMSE to the taker, its change from
+    ``decoupled_kv``, mean final error to the taker's hand at the exchange, mean
+    |arrival_time_error_s| (over the paths that settle), median and worst peak speed ratio."""
+    header = ["option (goal_model / timing)", "n", "RMSE to the taker mean (mm)",
+              "vs decoupled_kv", "final error to the taker's hand mean (mm)",
+              "abs(arrival error) mean (s)", "peak speed ratio median / worst"]
+    kv = _rows(results, "decoupled_kv")
+    reference = _option_stats(kv)["rmse"] if kv else math.nan
+    rows = []
+    for name in OPTION_ROWS:
+        sel = _rows(results, name)
+        if not sel:
+            continue
+        st = _option_stats(sel)
+        label = {"decoupled_kv": "decoupled_kv (observed / fixed: the paper)",
+                 "replay": "replay (baseline, no DMP)"}.get(
+            name, f"{name} ({' / '.join(OPTIONS[name])})" if name in OPTIONS else name)
+        rows.append([label, len(sel), _mm(st["rmse"]),
+                     f"{100.0 * (st['rmse'] / reference - 1.0):+.0f} %",
+                     _mm(st["final"]), f"{st['arrival']:.2f} ({st['settled']}/{len(sel)})",
+                     f"{st['ratio_median']:.2f} / {st['ratio_worst']:.2f}"])
+    return markdown_table(header, rows)
+
+
+def option_target_lines(results: Sequence[Mapping]) -> list[str]:
+    """The targets of the options beyond the paper (issue 16), one line per option with the
+    ones met and missed."""
+    kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
+    if not kv or not replay:
+        return []
+    rmse_kv, rmse_replay = _option_stats(kv)["rmse"], _option_stats(replay)["rmse"]
+    lines = []
+    for name in ("decoupled_kv", *OPTION_VARIANTS):
+        sel = _rows(results, name)
+        if not sel:
+            continue
+        st = _option_stats(sel)
+        checks = {
+            f"RMSE >= {TARGET_RMSE_GAIN:.0%} below decoupled_kv":
+                st["rmse"] <= (1.0 - TARGET_RMSE_GAIN) * rmse_kv,
+            "RMSE below replay": st["rmse"] < rmse_replay,
+            f"abs(arrival error) <= {TARGET_ARRIVAL_S} s": st["arrival"] <= TARGET_ARRIVAL_S,
+            "peak speed ratio median in [0.7, 1.3]":
+                TARGET_RATIO_MEDIAN[0] <= st["ratio_median"] <= TARGET_RATIO_MEDIAN[1],
+            f"worst <= {TARGET_RATIO_WORST}": st["ratio_worst"] <= TARGET_RATIO_WORST,
+            f"final error to the taker <= {TARGET_FINAL_TO_PARTNER_M * 1e3:.0f} mm":
+                st["final"] <= TARGET_FINAL_TO_PARTNER_M,
+        }
+        met = [k for k, ok in checks.items() if ok]
+        missed = [k for k, ok in checks.items() if not ok]
+        lines.append(f"`{name}`: met: {', '.join(met) or 'none'}; NOT met: "
+                     f"{', '.join(missed) or 'none'}.")
+    return lines
+
+
 def target_lines(results: Sequence[Mapping]) -> list[str]:
     """The project's three targets for ``decoupled_kv`` on these rows, each with its verdict."""
     kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
@@ -662,6 +742,10 @@ def write_pair_report(
                 "learn from a pair's demonstration, drive the next pair's handovers")
         parts += [f"## {design.capitalize()} ({what})", "", real_summary_table(design_rows), "",
                   "Targets:", "", *[f"- {line}" for line in target_lines(design_rows)], "",
+                  "The options beyond the paper (`goal_model`, `timing`; "
+                  "`dmp_handover.control.goal_model`), on `decoupled_kv`:", "",
+                  options_table(design_rows), "",
+                  *[f"- {line}" for line in option_target_lines(design_rows)], "",
                   "The paper's claims on this data:", ""]
         try:
             parts += [claims_section(check_claims(design_rows)), ""]
@@ -676,6 +760,15 @@ def write_pair_report(
         "(raw files) or the hands' first entry within 5 mm of their closest approach "
         "(processed files), the run until 0.5 s after the exchange.",
         "- `replay`: the demonstration's taker path shifted to the new start, no DMP.",
+        "- Options (`decoupled_kv` with the controller's `goal_model` / `timing`, "
+        "`control.goal_model`): `predicted` = the goal is the giver's predicted reach end "
+        "point (`perception.reach_prediction`, causal, lognormal profile, blended with the "
+        "observed hand by its confidence) plus the offset; `coupled` = tau adapted online to "
+        "the giver's predicted arrival plus the demonstration's exchange lag "
+        "(`dmp.timing.TimingCoupler`, bounded by 1.2 m/s, 5 m/s^2, 0.5-2 tau0); the predictor's "
+        "and the coupler's constants are from the motor-control literature, not fitted to "
+        "these pairs; the exchange offset and the exchange lag are learned from each "
+        "demonstration (within pair: in-sample for the pair's people).",
         "- RMSE: to the recorded taker's hand over [onset, exchange]. Final error to the "
         "taker's hand: at the exchange. Peak speed ratio: the robot's peak speed over the run / "
         "the taker's over the approach. Arrival − exchange: the first time from which the path "
