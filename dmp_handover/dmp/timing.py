@@ -23,9 +23,11 @@ profile the peak speed is :math:`1.875\,d/R` and the peak acceleration
     \tau \ge \frac{1}{u_a - u}\max\left(\frac{1.875\,d}{v_{\max}},
     \sqrt{\frac{5.77\,d}{a_{\max}}}\right)
 
-(an estimate for the DMP's own profile; the safety envelope enforces the limits in any case),
-and :math:`\tau \in [r_{\min}\tau_0, r_{\max}\tau_0]` keeps the motion a recognisable version of
-the demonstration. Smoothness: the velocity :math:`\dot x = v/\tau` scales by
+(an estimate for the DMP's own profile; the safety envelope enforces the limits in any case;
+:math:`u_a - u` is floored at :data:`MIN_REMAINING_U`, the goal attractor's settling time), and
+:math:`\tau \in [r_{\min}\tau_0, r_{\max}\tau_0]` (hard: it wins over the speed bound) keeps
+the motion a recognisable version of the demonstration. Smoothness: the velocity
+:math:`\dot x = v/\tau` scales by
 :math:`\tau_{old}/\tau_{new}` at a change, so tau moves toward its target at most at
 ``max_tau_rate`` (s per s), and changes smaller than ``quantum`` (relative) are not applied
 (each new tau costs the integrator a new step map).
@@ -49,6 +51,9 @@ __all__ = ["TimingCoupler", "TimingLimits", "demonstration_arrival"]
 #: units of d / T and d / T^2 (Flash and Hogan 1985): 15/8 and 10 / sqrt(3).
 MINIMUM_JERK_PEAK_SPEED = 1.875
 MINIMUM_JERK_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
+#: Shortest rest of a motion in normalised time used by the speed bound: four time constants
+#: tau / sqrt(K) of the goal attractor at K = 300 (0.058 each), about its settling time.
+MIN_REMAINING_U = 0.25
 
 
 @dataclass(frozen=True)
@@ -157,18 +162,24 @@ class TimingCoupler:
 
     def bounds(self, u: float, remaining_distance: float) -> tuple[float, float]:
         """Lowest and highest tau allowed at normalised time ``u`` with ``remaining_distance``
-        (m) to the goal (module docstring); the lower bound wins if they cross."""
+        (m) to the goal (module docstring); the ratio bounds win over the speed bound."""
         lim = self.limits
         low = lim.min_tau_ratio * self.tau0
         high = lim.max_tau_ratio * self.tau0
-        left = self.arrival_u - u
+        # the rest of the motion lasts at least the goal attractor's settling time (its time
+        # constant is tau / sqrt(K) ~ 0.06 tau; MIN_REMAINING_U is four of them), however
+        # close u is to u_a: without this floor the bound diverges as u -> u_a and a goal
+        # still d away freezes the DMP (tau -> inf)
+        left = max(self.arrival_u - u, MIN_REMAINING_U)
         d = max(float(remaining_distance), 0.0)
-        if left > 1e-6 and d > 0.0:
+        if d > 0.0:
             by_acceleration = MINIMUM_JERK_PEAK_ACCELERATION * d / lim.max_acceleration_mps2
             shortest = max(MINIMUM_JERK_PEAK_SPEED * d / lim.max_speed_mps,
                            math.sqrt(by_acceleration))
             low = max(low, shortest / left)
-        return low, max(low, high)
+        # the ratio bounds are hard: the safety envelope enforces the robot's limits in any case
+        low = min(low, high)
+        return low, high
 
     def target(self, now: float, u: float, remaining_distance: float,
                arrival_time: float) -> float:
