@@ -112,6 +112,15 @@ def figs8_10_axes(out_dir: Path, demo, trial, paths: dict) -> list[Path]:
             Curve(paths["bio"].t - t0, paths["bio"].position[:, axis], "bio-inspired DMP (eq 5)",
                   {"color": BIO_COLOUR}),
         ]
+        # the options beyond the paper (goal_model / timing), when evaluated
+        for variant, label, style in (
+            ("predicted", "decoupled + kv, predicted goal", {"color": "tab:purple"}),
+            ("predicted_coupled", "decoupled + kv, predicted goal + coupled tau",
+             {"color": "tab:purple", "ls": "-."}),
+        ):  # fmt: skip
+            if variant in paths:
+                curves.append(Curve(paths[variant].t - t0, paths[variant].position[:, axis],
+                                    label, style))  # fmt: skip
         name = AXIS_NAMES[axis]
         out.append(
             plot_curves(
