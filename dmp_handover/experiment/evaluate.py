@@ -676,14 +676,21 @@ def evaluate_trials(
     from tqdm import tqdm
 
     offset = exchange_offset_of(base) if goal_offset is None else np.asarray(goal_offset, float)
-    if plans is None:
-        options = any(f in OPTION_VARIANTS for f in formulations)
+    options = any(f in OPTION_VARIANTS for f in formulations)
+    try:
         lag = exchange_lag_of(base.metadata) if options else 0.0
+    except ValueError as err:
+        raise InputError(str(err)) from err
+    if plans is None:
         plans = [plan_trial(t, dt, goal_velocity=options or WITH_GOAL_VELOCITY in formulations,
                             goal_offset=offset, options=options, exchange_lag_s=lag)
                  for t in trials]  # fmt: skip
     if len(plans) != len(trials):
         raise ValueError(f"plans: expected one per trial ({len(trials)}), got {len(plans)}")
+    if options:  # plans made for the paper's variants: add the options' inputs (the same rest)
+        plans = [plan if plan.predicted is not None else
+                 plan_trial(t, dt, goal_offset=offset, options=True, exchange_lag_s=lag)
+                 for t, plan in zip(trials, plans, strict=True)]  # fmt: skip
     dmps = formulation_dmps(base, settings)
     fields = {"exchange_offset_m": [float(v) for v in offset], **(extra or {})}
     rows, paths = [], {}

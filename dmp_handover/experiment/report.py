@@ -564,7 +564,7 @@ def real_summary_table(results: Sequence[Mapping]) -> str:
 
 #: The rows of the options table: the paper's decoupled_kv, the options beyond it, the baseline.
 OPTION_ROWS = ("decoupled_kv", *OPTION_VARIANTS, "replay")
-#: The targets of the options (issue 16): RMSE below decoupled_kv by this fraction, |arrival
+#: The targets of the options beyond the paper: RMSE below decoupled_kv by this fraction, |arrival
 #: error| mean, the median and worst peak speed ratio, the final error to the taker's hand.
 TARGET_RMSE_GAIN = 0.30
 TARGET_ARRIVAL_S = 0.15
@@ -612,7 +612,7 @@ def options_table(results: Sequence[Mapping]) -> str:
 
 
 def option_target_lines(results: Sequence[Mapping]) -> list[str]:
-    """The targets of the options beyond the paper (issue 16), one line per option with the
+    """The targets of the options beyond the paper, one line per option with the
     ones met and missed."""
     kv, replay = _rows(results, "decoupled_kv"), _rows(results, "replay")
     if not kv or not replay:
