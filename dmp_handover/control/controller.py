@@ -201,7 +201,7 @@ class ControllerConfig:
     ``goal_model`` (``observed``: the paper, the hand as observed; ``predicted``: the predicted
     end of the partner's reach) and ``timing`` (``fixed``: the paper, the demonstration's tau;
     ``coupled``: tau adapted to the partner's predicted arrival and, with ``auto_start``, the
-    start too), :mod:`dmp_handover.control.goal_model`: None takes the DMP file's
+    start too), :mod:`dmp_handover.control.goal_model`: None (or empty) takes the DMP file's
     (``metadata["goal_model"]``, ``metadata["timing"]``), the paper's when absent.
     """
 
@@ -219,6 +219,8 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         for name in (GOAL_MODEL_KEY, TIMING_KEY):
+            if getattr(self, name) == "":  # the node parameter's empty: the DMP file's
+                object.__setattr__(self, name, None)
             if getattr(self, name) is not None:
                 check_option(name, getattr(self, name))
         if self.orientation not in ORIENTATIONS:
