@@ -182,3 +182,27 @@ def test_evaluate_runs_the_controllers_options(reach_dmp, kinematics):
         else:  # the batch solve: round-off
             bound = len(ticks) * 8 * np.finfo(float).eps * np.abs(setpoints).max()
             assert np.abs(path.position[1:] - setpoints).max() <= bound
+
+
+def test_learn_stores_the_options_and_the_exchange_lag(tmp_path, kinematics, capsys):
+    """``dmp-handover learn --goal-model predicted --timing coupled`` on a real handover: the
+    file carries both options and the learned exchange lag, and a controller on that file runs
+    them (its settings left empty); a bad choice exits 2."""
+    from pathlib import Path
+
+    from dmp_handover.cli import main
+    from dmp_handover.control.goal_model import MAX_EXCHANGE_LAG_S
+
+    bag = Path(__file__).resolve().parents[1] / "bags" / "kth" / "P1_S1_handover_2"
+    out = tmp_path / "dmp.yaml"
+    assert main(["learn", str(bag), "--out", str(out), "--goal-model", "predicted",
+                 "--timing", "coupled"]) == 0  # fmt: skip
+    dmp = DMP.load(out)
+    assert (dmp.metadata["goal_model"], dmp.metadata["timing"]) == ("predicted", "coupled")
+    assert abs(dmp.metadata["exchange_lag_s"]) <= MAX_EXCHANGE_LAG_S
+    controller = HandoverController(dmp, kinematics, ControllerConfig(goal_model="", timing=""))
+    assert (controller.goal_model, controller.timing) == ("predicted", "coupled")
+    with pytest.raises(SystemExit) as exc:
+        main(["learn", str(bag), "--out", str(out), "--timing", "sometimes"])
+    assert exc.value.code == 2
+    capsys.readouterr()
