@@ -7,6 +7,7 @@ import pytest
 
 from dmp_handover.dmp import DMP
 from dmp_handover.dmp.timing import (
+    MINIMUM_JERK_PEAK_ACCELERATION,
     MINIMUM_JERK_PEAK_SPEED,
     TimingCoupler,
     TimingLimits,
@@ -96,10 +97,15 @@ def test_coupler_targets_the_arrival_within_its_bounds():
     assert coupler.target(0.0, 0.4, 0.1, 0.9) == pytest.approx(1.5)
     assert coupler.target(0.0, 0.4, 0.1, 5.0) == pytest.approx(2.0)  # max_tau_ratio
     assert coupler.target(0.0, 0.4, 0.0, 0.1) == pytest.approx(0.5)  # min_tau_ratio
-    # the speed bound: 0.6 m in the remaining (1 - 0.5) tau at 1.2 m/s peak
-    low, _ = coupler.bounds(0.5, 0.6)
-    assert low == pytest.approx(MINIMUM_JERK_PEAK_SPEED * 0.6 / 1.2 / 0.5)
-    assert coupler.target(0.0, 0.5, 0.6, 0.2) == pytest.approx(low)
+    # the speed and acceleration bounds: 0.1 m in the remaining (1 - 0.5) tau at 1.2 m/s and
+    # 5 m/s^2 peak (here the acceleration's is the higher)
+    low, _ = coupler.bounds(0.5, 0.1)
+    assert low == pytest.approx(max(MINIMUM_JERK_PEAK_SPEED * 0.1 / 1.2,
+                                    math.sqrt(MINIMUM_JERK_PEAK_ACCELERATION * 0.1 / 5.0)) / 0.5)
+    assert coupler.target(0.0, 0.5, 0.1, 0.2) == pytest.approx(low)
+    # ... capped at tau0: a goal still far away never makes the motion slower than the paper's
+    assert coupler.bounds(0.5, 0.6)[0] == pytest.approx(1.0)
+    assert coupler.target(0.0, 0.5, 0.6, 0.2) == pytest.approx(1.0)
     # nothing to couple to: tau kept
     assert coupler.target(0.0, 0.5, 0.1, math.nan) == 1.0
 

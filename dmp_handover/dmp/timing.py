@@ -24,7 +24,9 @@ profile the peak speed is :math:`1.875\,d/R` and the peak acceleration
     \sqrt{\frac{5.77\,d}{a_{\max}}}\right)
 
 (an estimate for the DMP's own profile; the safety envelope enforces the limits in any case;
-:math:`u_a - u` is floored at :data:`MIN_REMAINING_U`, the goal attractor's settling time), and
+:math:`u_a - u` is floored at :data:`MIN_REMAINING_U`, the goal attractor's settling time, and
+the bound is capped at :math:`\tau_0`: it stops the coupling from shortening tau, it never
+lengthens tau beyond the demonstration's for a goal still far away), and
 :math:`\tau \in [r_{\min}\tau_0, r_{\max}\tau_0]` (hard: it wins over the speed bound) keeps
 the motion a recognisable version of the demonstration. Smoothness: the velocity
 :math:`\dot x = v/\tau` scales by
@@ -162,7 +164,7 @@ class TimingCoupler:
 
     def bounds(self, u: float, remaining_distance: float) -> tuple[float, float]:
         """Lowest and highest tau allowed at normalised time ``u`` with ``remaining_distance``
-        (m) to the goal (module docstring); the ratio bounds win over the speed bound."""
+        (m) to the goal (module docstring); the speed bound is capped at tau0."""
         lim = self.limits
         low = lim.min_tau_ratio * self.tau0
         high = lim.max_tau_ratio * self.tau0
@@ -176,9 +178,12 @@ class TimingCoupler:
             by_acceleration = MINIMUM_JERK_PEAK_ACCELERATION * d / lim.max_acceleration_mps2
             shortest = max(MINIMUM_JERK_PEAK_SPEED * d / lim.max_speed_mps,
                            math.sqrt(by_acceleration))
-            low = max(low, shortest / left)
-        # the ratio bounds are hard: the safety envelope enforces the robot's limits in any case
-        low = min(low, high)
+            # the bound keeps the coupling from shortening tau below what the limits allow; it
+            # never lengthens tau beyond the demonstration's (at tau0 the motion is the paper's,
+            # whose limits the safety envelope enforces): early in a handover the goal is far
+            # (the partner has not come yet), and a bound on that distance would slow the
+            # whole motion down
+            low = max(low, min(shortest / left, self.tau0))
         return low, high
 
     def target(self, now: float, u: float, remaining_distance: float,
