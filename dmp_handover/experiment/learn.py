@@ -12,6 +12,7 @@ file it loads must hold the shape with the robot's axes; the frame name is store
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,6 +161,34 @@ class Demonstration:
     #: where the robot's hand must be relative to the observed hand (the object between them).
     exchange_offset: NDArray = field(default_factory=lambda: np.zeros(3))
     already_moving: bool = False  # the hand moved from the recording's first sample on
+    #: The partner's hand up to the exchange (s on the recording's clock; m, lwr_base): what
+    #: the exchange lag of the coupled timing is learned from (:func:`exchange_lag`).
+    partner_t: NDArray | None = None
+    partner_positions: NDArray | None = None
+
+
+def exchange_lag(demo: Demonstration) -> float:
+    """The exchange lag of a demonstration (s): its exchange time minus the partner's predicted
+    arrival, the median over the reach of the causal predictions
+    (:class:`~dmp_handover.control.goal_model.GoalModel`) that were reliable; 0 without any.
+
+    ``timing: coupled`` adds it to the partner's predicted arrival: the taker takes the object
+    that long after the giver's hand arrives (the transfer, and the prediction's own bias).
+    Clipped to :data:`~dmp_handover.control.goal_model.MAX_EXCHANGE_LAG_S`.
+    """
+    from dmp_handover.control.goal_model import MAX_EXCHANGE_LAG_S, GoalModel, GoalModelConfig
+
+    if demo.partner_t is None or demo.partner_positions is None:
+        return 0.0
+    inside = demo.partner_t <= demo.end_time + 1e-9
+    model = GoalModel(3, GoalModelConfig(kind="observed", predict_arrival=True))
+    arrivals = [e.arrival_time for e in model.update_many(demo.partner_t[inside],
+                                                          demo.partner_positions[inside])
+                if math.isfinite(e.arrival_time)]  # fmt: skip
+    if not arrivals:
+        return 0.0
+    lag = demo.end_time - float(np.median(arrivals))
+    return float(np.clip(lag, -MAX_EXCHANGE_LAG_S, MAX_EXCHANGE_LAG_S))
 
 
 def exchange_time_of(rec) -> tuple[float, str]:
@@ -268,6 +297,8 @@ def extract_demonstration(rec, subject: str = "receiver") -> Demonstration:
         frame_in_mocap=frame,
         exchange_offset=offset,
         already_moving=reach.already_moving,
+        partner_t=partner.t,
+        partner_positions=partner_xyz,
     )
 
 
@@ -296,6 +327,8 @@ def learn_demonstration(demo: Demonstration, settings: DmpSettings | None = None
     s = DEFAULT_SETTINGS if settings is None else settings
     metadata = dict(metadata or {})
     metadata.setdefault("exchange_offset", [round(float(v), 6) for v in demo.exchange_offset])
+    if "exchange_lag_s" not in metadata:
+        metadata["exchange_lag_s"] = round(exchange_lag(demo), 4)
     return DMP.learn(
         demo.t,
         demo.positions,
@@ -320,7 +353,7 @@ def _offset3(value) -> NDArray:
 
 def learn_from_bag(
     bag: Path, subject: str = "receiver", out_file: Path = Path("out/dmp.yaml"),
-    exchange_offset=None,
+    exchange_offset=None, goal_model: str | None = None, timing: str | None = None,
 ) -> Path:
     """Learn a DMP from a recording and write its YAML (``dmp-handover learn``).
 
@@ -339,6 +372,12 @@ def learn_from_bag(
     exchange_offset : array_like, shape (3,), optional
         Stored as ``metadata["exchange_offset"]`` instead of the demonstration's (an object
         of known size); m in lwr_base.
+    goal_model, timing : str, optional
+        The controller's options to store (``metadata["goal_model"]``, ``["timing"]``,
+        :mod:`dmp_handover.control.goal_model`); None stores none (the controller then runs
+        the paper's observed goal and fixed tau unless its settings say otherwise). The
+        exchange lag of the coupled timing (``metadata["exchange_lag_s"]``,
+        :func:`exchange_lag`) is stored in any case.
 
     Returns
     -------
@@ -350,6 +389,15 @@ def learn_from_bag(
     InputError, RecordingError
         If the subject is unknown or the recording cannot be used.
     """
+    from dmp_handover.control.goal_model import GOAL_MODEL_KEY, TIMING_KEY, check_option
+
+    options = {}
+    for key, value in ((GOAL_MODEL_KEY, goal_model), (TIMING_KEY, timing)):
+        if value is not None:
+            try:
+                options[key] = check_option(key, value)
+            except ValueError as err:
+                raise InputError(str(err)) from None
     partner_of(subject)
     rec = load_for_experiment(bag)
     demo = extract_demonstration(rec, subject)
@@ -371,6 +419,10 @@ def learn_from_bag(
             demo.exchange_offset if exchange_offset is None else _offset3(exchange_offset))],
         "exchange_offset_note": "the subject's hand minus the partner's at the exchange, m in "
         "lwr_base: the goal is the observed hand plus this",
+        **options,
+        "exchange_lag_s": round(exchange_lag(demo), 4),
+        "exchange_lag_note": "the exchange time minus the partner's predicted arrival (s): "
+        "timing coupled adds it to the prediction",
         "generated_by": "dmp-handover learn",
     }
     dmp = learn_demonstration(demo, metadata=metadata)
