@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 NODES = ("skeleton_adapter", "dmp_node", "lwr_driver", "robot_recorder")
+#: The README starts these with ``nice -n -10`` (as graph.yaml gives them in the demo).
+PRIORITY_NODES = ("dmp_node", "lwr_driver")
+PRIORITY_NICENESS = -10
 STOP_TIMEOUT_S = 20.0
 
 
@@ -39,11 +42,13 @@ def _bin(name: str) -> str:
 def run_separate(bag: Path, workdir: Path, timeout_s: float = 120.0, rate: float = 1.0) -> dict:
     """The README's commands on ``bag``; returns the final error and timings."""
     from dmp_handover.calibration import write_parameter_files
+    from dmp_handover.orchestration.processes import can_renice
 
     params = workdir / "params"
     write_parameter_files(bag, params)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")  # as the README exports
     processes: dict[str, subprocess.Popen] = {}
     started = time.monotonic()
     try:
@@ -52,8 +57,11 @@ def run_separate(bag: Path, workdir: Path, timeout_s: float = 120.0, rate: float
             if name == "bag_replay" and rate != 1.0:
                 extra = ["-p", f"rate:={float(rate)}"]
             log = (workdir / f"{name}.log").open("w")
+            prefix = ["nice", "-n", str(PRIORITY_NICENESS)] if (
+                name in PRIORITY_NODES and can_renice(PRIORITY_NICENESS)) else []  # fmt: skip
             processes[name] = subprocess.Popen(
-                [_bin(name), "--ros-args", "--params-file", str(params / f"{name}.yaml"), *extra],
+                [*prefix, _bin(name), "--ros-args", "--params-file", str(params / f"{name}.yaml"),
+                 *extra],
                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=workdir,
                 start_new_session=True,
             )  # fmt: skip

@@ -291,17 +291,6 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _can_renice() -> bool:
-    """Whether ``nice -n NICENESS`` takes effect here (root, or CAP_SYS_NICE)."""
-    import subprocess
-
-    nice = shutil.which("nice")
-    if nice is None:
-        return False
-    done = subprocess.run([nice, "-n", str(NICENESS), nice], capture_output=True, text=True)
-    return done.returncode == 0 and done.stdout.strip() == str(NICENESS)
-
-
 def _commands(namespace: str, workdir: Path, niceness: int) -> dict[str, list[str]]:
     """The two nodes as ``ros2 run`` would start them, parameters from config/, wall clock."""
     import yaml
@@ -331,6 +320,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
     from trajectory_msgs.msg import JointTrajectory
 
     from dmp_handover.orchestration import ProcessGraph
+    from dmp_handover.orchestration.processes import can_renice
     from dmp_handover.testing.harness import ProcessHarness, stamp_ns
 
     stress = _load_stress()
@@ -348,7 +338,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
     with tempfile.TemporaryDirectory(prefix="dmp_soak_") as tmp:
         workdir = Path(tmp)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        report.niceness = NICENESS if _can_renice() else 0
+        report.niceness = NICENESS if can_renice(NICENESS) else 0
         harness = ProcessHarness(
             ProcessGraph(_commands(namespace, workdir, report.niceness), workdir, env), namespace
         )

@@ -7,6 +7,8 @@
 #   params_file  ROS 2 parameter file(s) in config/ (applied first, in order)
 #   parameters   ROS parameters; ROS types are strict: write floats with a decimal point
 #   remappings   {from: to} topic remappings
+#   nice         niceness of the node's process when the graph runs one process per node
+#                (-20..19; negative needs root or CAP_SYS_NICE, else it is left at 0)
 # use_sim_time: every node runs on /clock (published by bag_replay).
 use_sim_time: true
 
@@ -17,12 +19,17 @@ nodes:
   skeleton_adapter:
     executable: skeleton_adapter
     params_file: skeleton_adapter.yaml  # run_demo sets the camera pose (in lwr_base)
+  # The control loop and the robot's driver before the replay, the recorder and the camera's
+  # adapter, as a robot's control loop has priority in a lab (an FRI client runs real time):
+  # on two shared cores without it dmp_node held 40-140 of its 500 cycles per second.
   dmp_node:
     executable: dmp_node
     params_file: [dmp_node.yaml, safety.yaml]
+    nice: -10
   lwr_driver:
     executable: lwr_driver
     params_file: lwr_driver.yaml  # run_demo sets the initial posture
+    nice: -10
   robot_recorder:
     executable: robot_recorder
     parameters:

@@ -74,7 +74,8 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
         entry = {} if entry is None else entry
         if not isinstance(entry, dict):
             raise InputError(f"graph config: node '{name}' must be a mapping")
-        keys = {"executable", "module", "params_file", "params_files", "parameters", "remappings"}
+        keys = {"executable", "module", "params_file", "params_files", "parameters", "remappings",
+                "nice"}
         unknown = set(entry) - keys
         if unknown:
             raise InputError(f"graph config: node '{name}' has unknown keys {sorted(unknown)}")
@@ -97,8 +98,13 @@ def load_graph_config(config: Mapping[str, Any] | str | Path | None = None) -> d
             if not path.is_file():
                 raise InputError(f"graph config: node '{name}': params_file {path} not found")
             params_files.append(path)
+        nice = entry.get("nice", 0)
+        if isinstance(nice, bool) or not isinstance(nice, int) or not -20 <= nice <= 19:
+            raise InputError(f"graph config: node '{name}': nice must be an integer in -20..19 "
+                             f"(the process's niceness), got {nice!r}")  # fmt: skip
         nodes[str(name)] = {
             "executable": executable,
+            "nice": nice,
             "module": entry.get("module", NODE_MODULES.get(executable)),
             "params_files": params_files,
             "parameters": dict(parameters),

@@ -265,6 +265,10 @@ def build_graph(
         commands = {n: process_command(n, cfg["nodes"][n], params[n], workdir) for n in selected}
         env = dict(os.environ)
         env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        # Fast DDS's synchronous publishing (rmw_fastrtps' default) sends in the publisher's
+        # call: a subscriber that falls behind (the recorder) then stalls dmp_node's cycle (a
+        # 304 ms gap measured; 14 ms asynchronous, docs/performance.md). A user's value wins.
+        env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", "ASYNCHRONOUS")
         env["PYTHONUNBUFFERED"] = "1"
         return ProcessGraph(commands, workdir, env)
 

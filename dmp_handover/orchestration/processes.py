@@ -42,6 +42,26 @@ def executable_path(executable: str) -> Path:
     return Path(found)
 
 
+def can_renice(niceness: int) -> bool:
+    """Whether a process started here may run at ``niceness`` (a negative one, a higher
+    priority, needs root or CAP_SYS_NICE): ``nice -n N nice`` prints N when it took effect."""
+    if niceness in _RENICE_CHECKED:
+        return _RENICE_CHECKED[niceness]
+    nice = shutil.which("nice")
+    ok = False
+    if nice is not None:
+        done = subprocess.run([nice, "-n", str(niceness), nice], capture_output=True, text=True)
+        ok = done.returncode == 0 and done.stdout.strip() == str(niceness)
+    if not ok:
+        print(f"note: cannot run node processes at niceness {niceness} (needs root or "
+              "CAP_SYS_NICE): they run at the default priority", file=sys.stderr)
+    _RENICE_CHECKED[niceness] = ok
+    return ok
+
+
+_RENICE_CHECKED: dict[int, bool] = {}
+
+
 class ProcessGraph:
     """One process per node (built by :func:`build_graph` with ``processes=True``).
 
@@ -119,6 +139,9 @@ def process_command(name: str, entry: Mapping[str, Any], parameters: Mapping[str
     params_file.write_text(yaml.safe_dump({name: {"ros__parameters": dict(parameters)}}))
     command = [str(executable_path(entry["executable"])), "--ros-args", "-r", f"__node:={name}",
                "--params-file", str(params_file)]  # fmt: skip
+    nice = int(entry.get("nice", 0))
+    if nice and can_renice(nice):  # a priority the process may take (root, CAP_SYS_NICE)
+        command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
     if os.environ.get(PROFILE_ENV):  # each node under cProfile: WORKDIR/<node>.prof at its exit
         command = [sys.executable, "-m", "cProfile", "-o", str(workdir / f"{name}.prof"),
                    *command]  # fmt: skip
