@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,11 +52,30 @@ def test_bundled_config_builds_every_node_of_the_package():
         ({"dmp_node": {"executable": "dmp_node", "params_file": "missing.yaml"}}, "not found"),
         ({"dmp_node": ["not", "a", "mapping"]}, "must be a mapping"),
         ({}, "non-empty 'nodes'"),
+        ({"dmp_node": {"executable": "dmp_node", "nice": "high"}}, "nice must be an integer"),
+        ({"dmp_node": {"executable": "dmp_node", "nice": -21}}, "nice must be an integer"),
     ],
 )
 def test_bad_config_is_refused_naming_the_entry(nodes, message):
     with pytest.raises(InputError, match=message):
         load_graph_config({"nodes": nodes})
+
+
+def test_process_commands_run_at_the_configured_niceness_when_allowed(tmp_path):
+    """graph.yaml's ``nice`` prefixes the node's command with ``nice -n N`` where a process
+    may take that priority; the bag's clock source is never on simulated time."""
+    from dmp_handover.orchestration.processes import can_renice, process_command
+
+    cfg = load_graph_config()
+    assert cfg["nodes"]["dmp_node"]["nice"] == cfg["nodes"]["lwr_driver"]["nice"] == -10
+    assert cfg["nodes"]["robot_recorder"]["nice"] == 0
+    command = process_command("dmp_node", cfg["nodes"]["dmp_node"], {}, tmp_path)
+    assert (command[:3] == [command[0], "-n", "-10"]) is can_renice(-10)
+    plain = process_command("robot_recorder", cfg["nodes"]["robot_recorder"], {}, tmp_path)
+    assert Path(plain[0]).name == "robot_recorder"
+    params = node_parameters("bag_replay", cfg["nodes"]["bag_replay"], True, None)
+    assert "use_sim_time" not in params
+    assert node_parameters("dmp_node", cfg["nodes"]["dmp_node"], True, None)["use_sim_time"]
 
 
 def test_parameters_come_from_files_then_config_then_overrides(tmp_path):
