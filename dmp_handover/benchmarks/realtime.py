@@ -67,9 +67,16 @@ def compare(bag: Path, start: str, workdir: Path) -> dict[str, Any]:
     A real-time run that fails (a node that could not start, a refused ``dmp/start``) is a row
     with its ``error`` and no agreement, not an exception: the table goes on.
     """
+    from dmp_handover.errors import InputError, RecordingError
+
     name = f"{Path(bag).name}_{start}"
-    det = _run(Path(bag), start, "deterministic", workdir / f"{name}_det")
-    row: dict[str, Any] = {"bag": str(bag), "start": start, "deterministic": det}
+    row: dict[str, Any] = {"bag": str(bag), "start": start, "deterministic": None}
+    try:
+        det = _run(Path(bag), start, "deterministic", workdir / f"{name}_det")
+    except (InputError, RecordingError, RuntimeError) as exc:  # e.g. a receiver never moving
+        row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
+        return row
+    row["deterministic"] = det
     try:
         rt = _run(Path(bag), start, "realtime", workdir / f"{name}_rt")
     except RuntimeError as exc:
@@ -140,6 +147,10 @@ def format_table(report: dict[str, Any]) -> str:
     for row in report["rows"]:
         det, rt = row["deterministic"], row["realtime"]
         name = Path(row["bag"]).name
+        if det is None:
+            lines.append(f"| {name} | {row['start']} | - | - | - | - | - | "
+                         f"no: {row['error'][:80]} |")  # fmt: skip
+            continue
         if rt is None:
             lines.append(
                 f"| {name} | {row['start']} | {_cm(det['final_error_m'])} / - | "

@@ -280,6 +280,11 @@ def run_demo(
     return result
 
 
+#: How long past the receiver's onset (s of the recording) the deterministic demo asks
+#: ``dmp/start`` again while it is refused for an input not there yet.
+START_GRACE_S = 1.0
+
+
 def _replay_deterministic(graph: Graph, setup: DemoSetup, demo_cfg: Mapping[str, Any],
                           progress: bool) -> dict[str, Any]:  # fmt: skip
     """Step the replay to its end, running the graph to idle after each step."""
@@ -300,10 +305,13 @@ def _replay_deterministic(graph: Graph, setup: DemoSetup, demo_cfg: Mapping[str,
     while replay.step():
         graph.spin_until_idle()
         if start_ns is not None and not started and replay.sim_time_ns >= start_ns:
+            # as dmp_node's start_time_s in real time: a start refused for an input not there
+            # yet (a receiver moving from the recording's first sample, before the first hand)
+            # is asked again at each step, for START_GRACE_S of the recording at most
             ok, message = graph.call_trigger("dmp/start")
-            if not ok:
+            if not ok and replay.sim_time_ns > start_ns + START_GRACE_S * 1e9:
                 raise RuntimeError(f"dmp/start refused at the receiver's onset: {message}")
-            started = True
+            started = ok
         bar.update(round((replay.sim_time_ns - replay.start_time_ns) * 1e-9, 2) - bar.n)
     bar.close()
     graph.spin_until_idle()
