@@ -104,41 +104,26 @@ def parse_body_markers(
     duplicated: set[int] = set()
     isfinite = math.isfinite
     for marker in markers:
-        given = getattr(marker, "position", None)
-        if type(given) is tuple and len(given) == 3 and all(type(v) is float for v in given):
-            # the usual case, three floats (what the node reads): checked without numpy
-            try:
-                marker_id = int(marker.marker_id)
-                orientation = tuple(float(v) for v in marker.orientation)
-                stamp_ns = int(marker.stamp_ns)
-                frame = _normalise_frame(str(marker.frame_id))
-            except (TypeError, ValueError, AttributeError, OverflowError):
-                rejected["malformed marker"] += 1
-                continue
-            x, y, z = given
-            if not (isfinite(x) and isfinite(y) and isfinite(z)):
-                rejected["non-finite position"] += 1
-                continue
-            if max(abs(x), abs(y), abs(z)) > MAX_RANGE_M:
-                rejected["implausible position"] += 1
-                continue
-            position = np.array(given)
-        else:
-            try:
-                marker_id = int(marker.marker_id)
-                position = np.array(marker.position, dtype=float).reshape(-1)
-                orientation = tuple(float(v) for v in marker.orientation)
-                stamp_ns = int(marker.stamp_ns)
-                frame = _normalise_frame(str(marker.frame_id))
-            except (TypeError, ValueError, AttributeError, OverflowError):
-                rejected["malformed marker"] += 1
-                continue
-            if position.shape != (3,) or not np.all(np.isfinite(position)):
-                rejected["non-finite position"] += 1
-                continue
-            if float(np.max(np.abs(position))) > MAX_RANGE_M:
-                rejected["implausible position"] += 1
-                continue
+        try:
+            marker_id = int(marker.marker_id)
+            given = marker.position
+            if not (type(given) is tuple and len(given) == 3
+                    and all(type(v) is float for v in given)):  # fmt: skip
+                given = tuple(np.array(given, dtype=float).reshape(-1).tolist())
+            orientation = tuple(float(v) for v in marker.orientation)
+            stamp_ns = int(marker.stamp_ns)
+            frame = _normalise_frame(str(marker.frame_id))
+        except (TypeError, ValueError, AttributeError, OverflowError):
+            rejected["malformed marker"] += 1
+            continue
+        # three plain floats (what the node reads) are checked without numpy
+        if len(given) != 3 or not all(isfinite(v) for v in given):
+            rejected["non-finite position"] += 1
+            continue
+        if max(abs(v) for v in given) > MAX_RANGE_M:
+            rejected["implausible position"] += 1
+            continue
+        position = np.array(given)
         if frame != expected_frame:
             rejected["wrong frame"] += 1
             continue
