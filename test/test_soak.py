@@ -1,7 +1,8 @@
 """Soak: dmp_node at 500 Hz on the wall clock for 30 s with a moving goal.
 
 ``tools/soak.py`` (the documented 10-minute run is ``python tools/soak.py``): ``lwr_driver``
-and ``dmp_node`` as their own processes with the parameters of ``config/``, the partner's hand
+and ``dmp_node`` as their own processes with the parameters of ``config/`` (the driver at
+dmp_node's 2 ms period), the partner's hand
 moving along a figure-eight at 100 Hz, every joint setpoint checked against the robot model and
 ``config/safety.yaml``, dmp_node's resident memory sampled every second.
 

@@ -5,7 +5,8 @@
     python tools/soak.py --seconds 60
 
 ``lwr_driver`` and ``dmp_node`` run as their own processes (the installed console scripts,
-as ``ros2 run`` starts them), on the wall clock, with the parameters of ``config/`` and in a
+as ``ros2 run`` starts them), on the wall clock, with the parameters of ``config/`` (the
+driver's cycle at dmp_node's 2 ms, ``SOAK_DRIVER_PERIOD_S``) and in a
 namespace of their own (``/soak_<pid>``: nothing else on the ROS domain can cross-talk). This
 process publishes the partner's hand on ``human/hand`` at 100 Hz moving along a slow
 figure-eight through the handover region, calls ``dmp/start``, checks every joint setpoint with
@@ -89,6 +90,10 @@ STALL_S = 0.2  # dmp_node's joint_state_timeout_s (config/dmp_node.yaml)
 MACHINE_GAP_S = 0.1
 BURST_S = 0.5  # dmp_node's goal_timeout_s (config/dmp_node.yaml)
 NICENESS = -10
+#: The driver's cycle in the soak: dmp_node's period (its FRI default, 1 ms, doubles the joint
+#: states dmp_node and this checker take for nothing dmp_node uses; on a 2-core machine the
+#: driver's 1 kHz then took the cycles dmp_node's 500 Hz needs: 18-31 % of its setpoints sent)
+SOAK_DRIVER_PERIOD_S = 0.002
 
 
 def _load_stress():
@@ -298,7 +303,7 @@ def _commands(namespace: str, workdir: Path, niceness: int) -> dict[str, list[st
     from dmp_handover.orchestration import executable_path, load_graph_config, node_parameters
 
     cfg = load_graph_config()
-    overrides = {"lwr_driver": {"use_sim_time": False},
+    overrides = {"lwr_driver": {"use_sim_time": False, "cycle_period": SOAK_DRIVER_PERIOD_S},
                  "dmp_node": {"use_sim_time": False, "auto_start": False}}  # fmt: skip
     commands = {}
     for name, extra in overrides.items():
