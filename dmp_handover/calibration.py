@@ -110,15 +110,6 @@ def recording_parameters(
     return parameters, setup
 
 
-def receiver_onset_time(setup: Any) -> float | None:
-    """When the recorded receiver starts moving, on the recording's clock (s since its epoch:
-    what ``dmp_node``'s ``start_time_s`` takes to start as ``dmp-handover demo`` does); None
-    when it never moves."""
-    if setup.receiver_onset_s is None:
-        return None
-    return (setup.first_ns + round(setup.receiver_onset_s * 1e9)) * 1e-9
-
-
 def write_parameter_files(
     bag: Path, out_dir: Path, config: Mapping[str, Any] | str | Path | None = None
 ) -> list[Path]:
@@ -140,8 +131,8 @@ def write_parameter_files(
         f"({setup.initial_error_m * 1000:.1f} mm from it).",
         "#   {node} --ros-args --params-file {path}",
     ]
-    onset = receiver_onset_time(setup)
-    if onset is not None:
+    if setup.receiver_onset_ns is not None:
+        onset = setup.receiver_onset_ns * 1e-9
         header.insert(-1, f"#   the recorded receiver starts moving at {onset:.6f} s (the "
                           "recording's clock): dmp_node's start_time_s for the demo's start")
 

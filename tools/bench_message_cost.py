@@ -72,16 +72,13 @@ def receiver(case: str, executor: str) -> None:
     rclpy.try_shutdown()
 
 
-def _cpu_s(pid: int) -> float:
-    fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def measure(case: str, executor: str, rate_hz: float, window_s: float) -> float:
     """CPU share of one core the receiver used while ``/clock`` came at ``rate_hz``."""
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
+
+    from dmp_handover.orchestration.processes import process_cpu_seconds
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -104,9 +101,9 @@ def measure(case: str, executor: str, rate_hz: float, window_s: float) -> float:
             pub.publish(msg)
             elapsed = time.monotonic() - start
             if before is None and elapsed >= WARM_UP_S:
-                before, t0 = _cpu_s(proc.pid), time.monotonic()
+                before, t0 = process_cpu_seconds(proc.pid), time.monotonic()
             if before is not None and elapsed >= WARM_UP_S + window_s:
-                return (_cpu_s(proc.pid) - before) / (time.monotonic() - t0)
+                return (process_cpu_seconds(proc.pid) - before) / (time.monotonic() - t0)
     finally:
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=20)

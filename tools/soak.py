@@ -287,15 +287,6 @@ def _rss_mb(pid: int) -> float | None:
     return int(match.group(1)) / 1024.0 if match else None
 
 
-def _cpu_s(pid: int) -> float | None:
-    """User + system CPU time of process ``pid`` so far (s)."""
-    try:
-        fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def _commands(namespace: str, workdir: Path, niceness: int) -> dict[str, list[str]]:
     """The two nodes as ``ros2 run`` would start them, parameters from config/, wall clock."""
     import yaml
@@ -325,7 +316,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
     from trajectory_msgs.msg import JointTrajectory
 
     from dmp_handover.orchestration import ProcessGraph
-    from dmp_handover.orchestration.processes import can_renice
+    from dmp_handover.orchestration.processes import can_renice, process_cpu_seconds
     from dmp_handover.testing.harness import ProcessHarness, stamp_ns
 
     stress = _load_stress()
@@ -428,7 +419,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
                     raise RuntimeError(f"dmp/start refused: {message}")
                 harness.spin_for(0.2)
             pid = graph.processes["dmp_node"].pid
-            cpu_start = {n: _cpu_s(p.pid) for n, p in graph.processes.items()}
+            cpu_start = {n: process_cpu_seconds(p.pid) for n, p in graph.processes.items()}
             soak_start = time.monotonic()
             next_sample = soak_start
             last_print = soak_start
@@ -456,7 +447,7 @@ def run_soak(seconds: float = 600.0, start_timeout_s: float = 60.0,
             report.end_ns = time.time_ns()
             elapsed = time.monotonic() - soak_start
             for name, process in graph.processes.items():
-                used, before = _cpu_s(process.pid), cpu_start[name]
+                used, before = process_cpu_seconds(process.pid), cpu_start[name]
                 if used is not None and before is not None:
                     report.cpu_fraction[name] = (used - before) / elapsed
         finally:

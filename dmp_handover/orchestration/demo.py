@@ -50,6 +50,15 @@ class DemoSetup:
     #: None, dmp_node's default (``dmp_default.yaml``, learned from the synthetic one)
     dmp_file: Path | None = None
 
+    @property
+    def receiver_onset_ns(self) -> int | None:
+        """The receiver's onset on the recording's clock (ns since its epoch: the node clock's
+        time under ``use_sim_time``, what ``dmp_node``'s ``start_time_s`` takes); None when the
+        receiver never moves."""
+        if self.receiver_onset_s is None:
+            return None
+        return self.first_ns + round(self.receiver_onset_s * 1e9)
+
 
 def demo_setup(bag: Path, demo_config: Mapping[str, Any] | None = None) -> DemoSetup:
     """Place the robot and the camera for a replay of ``bag``.
@@ -294,10 +303,7 @@ def _replay_deterministic(graph: Graph, setup: DemoSetup, demo_cfg: Mapping[str,
     if not graph.wait_for_connections(float(demo_cfg.get("discovery_timeout_s", 10.0))):
         raise RuntimeError("the demo's nodes did not discover each other in time")
     start_mode = demo_cfg.get("start", "receiver_onset")
-    start_ns = (
-        setup.first_ns + round(setup.receiver_onset_s * 1e9)
-        if start_mode == "receiver_onset" else None
-    )  # fmt: skip
+    start_ns = setup.receiver_onset_ns if start_mode == "receiver_onset" else None
     total_s = (replay.end_time_ns - replay.start_time_ns) * 1e-9
     bar = tqdm(total=round(total_s, 2), desc="demo", unit="sim s", disable=not progress,
                file=sys.stderr, bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s")  # fmt: skip

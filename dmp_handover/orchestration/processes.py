@@ -42,6 +42,16 @@ def executable_path(executable: str) -> Path:
     return Path(found)
 
 
+def process_cpu_seconds(pid: int) -> float | None:
+    """CPU time (user + system, s) process ``pid`` has used so far; None where it has ended or
+    the system does not say (read from ``/proc/PID/stat``, Linux)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    except (OSError, IndexError, ValueError, AttributeError):
+        return None
+
+
 def can_renice(niceness: int) -> bool:
     """Whether a process started here may run at ``niceness`` (a negative one, a higher
     priority, needs root or CAP_SYS_NICE): ``nice -n N nice`` prints N when it took effect."""
@@ -89,17 +99,8 @@ class ProcessGraph:
         return {name: p.poll() is None for name, p in self.processes.items()}
 
     def cpu_seconds(self) -> dict[str, float | None]:
-        """Node name -> CPU time (user + system, s) its process has used so far; None where the
-        process has ended or the system does not say (read from ``/proc/PID/stat``, Linux)."""
-        tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-        used: dict[str, float | None] = {}
-        for name, process in self.processes.items():
-            try:
-                fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                used[name] = (int(fields[11]) + int(fields[12])) / tick  # utime, stime
-            except (OSError, IndexError, ValueError):
-                used[name] = None
-        return used
+        """Node name -> :func:`process_cpu_seconds` of its process."""
+        return {name: process_cpu_seconds(p.pid) for name, p in self.processes.items()}
 
     def spin_for(self, seconds: float) -> None:
         """Let the processes run for ``seconds``; raise if one of them ends meanwhile."""

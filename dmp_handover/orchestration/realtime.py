@@ -38,8 +38,7 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
         raise InputError(f"{setup.bag}: real-time mode needs the skeleton topic")
     overrides = {name: dict(values) for name, values in overrides.items()}
     if demo_cfg.get("start", "receiver_onset") == "receiver_onset":
-        start_ns = setup.first_ns + round(setup.receiver_onset_s * 1e9)  # the recording's clock
-        overrides.setdefault("dmp_node", {})["start_time_s"] = start_ns * 1e-9
+        overrides.setdefault("dmp_node", {})["start_time_s"] = setup.receiver_onset_ns * 1e-9
     dmp = configured_dmp(node_parameters("dmp_node", cfg["nodes"]["dmp_node"], False,
                                          overrides.get("dmp_node")))  # fmt: skip
     _topics, _first, last_ns = bag_topics(setup.bag)
