@@ -16,6 +16,11 @@
     publish_clock: true     # (run time: yes)
     clock_period_s: 0.01    # real-time mode: wall period of publishing due messages and /clock
     delay_s: 0.5            # wall-clock wait before the first message (subscriber discovery)
+    # A graph on the system clock (no /clock, use_sim_time false; as in a lab): publish_clock
+    # false and restamp true give each played header the system time it plays at, as a live
+    # camera stamps its data; start_at_s (s since the epoch) plays the recording's start then.
+    restamp: false
+    start_at_s: 0.0         # 0: once delay_s and the discovery wait are over
     # Deterministic mode: simulated time advances by clock_step per step, as fast as the graph
     # keeps up, independent of the machine's speed (tests, batch runs).
     deterministic: false

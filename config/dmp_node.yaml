@@ -9,6 +9,8 @@
   ros__parameters:
     dmp_file: ""                  # empty: the bundled config/dmp_default.yaml
     rate_hz: 500.0                # control loop (Hz), on /clock under use_sim_time
+    setpoint_hold_s: 0.01         # output lwr: time_from_start, how long the driver may follow
+                                  # a setpoint's state when the next one is late (s)
     base_frame: lwr_base
     goal_timeout_s: 0.5           # hand silent longer (s): decelerate and hold
     joint_state_timeout_s: 0.2    # joint_states older (s): no motion

@@ -12,6 +12,9 @@
 /**/lwr_driver:
   ros__parameters:
     cycle_period: 0.001         # s, 0.001-0.1 (FRI: 1 ms); read-only
+    # joint_states and lwr/ee_pose at most this often (s; 0: every cycle), as ros2_control's
+    # state publish rate: a consumer that closes no loop on them needs fewer; read-only
+    state_period: 0.0
     # Second-order response of each joint to its command (dmp_handover.kinematics.mock_lwr):
     # bandwidth 10 Hz, critically damped: a small step settles to 0.1 % in 9.2 / omega = 0.15 s;
     # large moves are shaped by the LWR's speed limits (110-204 deg/s) and the acceleration

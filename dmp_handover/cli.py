@@ -136,9 +136,10 @@ def _cmd_params(args: argparse.Namespace) -> int:
     paths = write_parameter_files(Path(args.bag), Path(args.out))
     for path in paths:  # bag_replay last: the order in which to start the nodes
         print(f"{path.stem} --ros-args --params-file {path}")
-    for line in paths[0].read_text().splitlines():
-        if "receiver starts moving" in line:  # the header says when (start_time_s)
-            print(line)
+    lines = paths[0].read_text().splitlines()
+    for i, line in enumerate(lines):
+        if "receiver starts moving" in line:  # the header says when, and how to start there
+            print("\n".join(lines[i:i + 4]))
     return 0
 
 

@@ -106,12 +106,17 @@ class Probe(Node):
     def __init__(self, context, tick_topic=None):
         super().__init__("probe", context=context)
         self.poses, self.skeletons, self.infos, self.clocks = [], [], [], []
-        self.create_subscription(PoseStamped, "mocap/giver/hand", self.poses.append, RELIABLE)
+        self.pose_arrivals_ns = []  # system time at which each pose was taken
+        self.create_subscription(PoseStamped, "mocap/giver/hand", self._on_pose, RELIABLE)
         self.create_subscription(MarkerArray, "body_tracking_data", self.skeletons.append, RELIABLE)
         self.create_subscription(String, "experiment/info", self.infos.append, RELIABLE)
         self.create_subscription(Clock, "/clock", self._on_clock, RELIABLE)
         self.ticks_left = 0
         self.tick = self.create_publisher(Empty, tick_topic, 10) if tick_topic else None
+
+    def _on_pose(self, msg):
+        self.poses.append(msg)
+        self.pose_arrivals_ns.append(time.time_ns())
 
     def _on_clock(self, msg):
         self.clocks.append(msg.clock.sec * 10**9 + msg.clock.nanosec)
@@ -237,6 +242,53 @@ def test_real_time_clock_steps_are_bounded_after_a_stall(ros, bag, max_step_s):
     else:
         assert steps.max() >= 0.2e9
     assert len(probe.poses) == N_MOCAP  # nothing lost either way
+
+
+def _stamp_ns(header):
+    return header.stamp.sec * 10**9 + header.stamp.nanosec
+
+
+def test_restamped_playback_puts_the_recording_on_the_system_clock_at_start_at(ros, bag):
+    """``restamp`` and ``start_at_s``, for a graph on the system clock: started holding its
+    start far ahead, the replay plays nothing until ``start_at_s`` is set; then the recording's
+    start plays at it, every header stamp is the system time its recording time plays at (at
+    rate 2, half the recorded intervals), no message is published before its stamp, an unset
+    stamp (the marker's texture) stays unset, no /clock goes out, and once it plays its start
+    can no longer be moved."""
+    context, executor, add = ros
+    probe = add(Probe(context))
+    replay = add(BagReplay(bag=bag, rate=2.0, delay_s=0.0, autoplay=False, restamp=True,
+                           start_at_s=1.0e10, publish_clock=False, clock_period_s=0.002,
+                           settle_s=0.0, context=context))  # fmt: skip
+    connect(executor, replay, probe)
+    replay.play()
+    held_until = time.monotonic() + 0.3
+    spin_until(executor, lambda: time.monotonic() > held_until)
+    assert replay.published_count == 0 and not probe.poses
+    start_at = time.time() + 0.2
+    assert replay.set_parameters([Parameter("start_at_s", value=start_at)])[0].successful
+    spin_until(executor, lambda: replay.done and len(probe.poses) == N_MOCAP
+               and len(probe.skeletons) == N_SKELETON)  # fmt: skip
+    late = replay.set_parameters([Parameter("start_at_s", value=start_at + 1.0)])[0]
+    assert not late.successful and "already plays" in late.reason
+    origin = round(start_at * 1e9)
+    assert [_stamp_ns(p.header) for p in probe.poses] == [
+        origin + i * MOCAP_PERIOD_NS // 2 for i in range(N_MOCAP)]
+    assert [_stamp_ns(m.markers[0].header) for m in probe.skeletons] == [
+        origin + round(i * SKELETON_PERIOD_NS / 2) for i in range(N_SKELETON)]
+    assert all(_stamp_ns(m.markers[0].texture.header) == 0 for m in probe.skeletons)
+    # published when its time came (the system and steady clocks read 1 ms apart at most)
+    lateness = np.subtract(probe.pose_arrivals_ns, [_stamp_ns(p.header) for p in probe.poses])
+    assert lateness.min() >= -1_000_000
+    assert probe.clocks == []
+    assert [p.pose.position.x for p in probe.poses] == list(range(N_MOCAP))
+
+
+def test_restamp_and_start_at_are_refused_in_deterministic_mode(ros, bag):
+    context, _, _ = ros
+    for extra in ({"restamp": True}, {"start_at_s": 1.0e9}):
+        with pytest.raises(ValueError, match="real-time mode only"):
+            BagReplay(bag=bag, deterministic=True, autoplay=False, context=context, **extra)
 
 
 def test_standalone_deterministic_mode_waits_for_the_sync_topic(ros, bag):

@@ -547,6 +547,11 @@ def test_each_output_drives_its_controller_to_the_hand(make_rig, case):
     if kind is JointTrajectory:
         assert list(received[-1].joint_names) == (
             LBR_NAMES if "joint_names" in parameters else list(rig.k.joint_names))
+        # time_from_start: how long the mock LWR may follow the state if the next is late
+        # (setpoint_hold_s, 10 ms); the period for a trajectory controller, for which it is
+        # when the point is to be reached
+        hold = received[-1].points[0].time_from_start
+        assert hold.sec == 0 and hold.nanosec == (10_000_000 if case == "lwr" else PERIOD_NS)
     q = rig.arm.dynamics.q
     tool = rig.node.kinematics.forward(q)[:3, 3]
     assert np.linalg.norm(tool - rig.node.controller.goal) <= REACHED_DISTANCE_M

@@ -162,6 +162,20 @@ def test_holds_its_initial_posture_and_publishes_every_cycle(rig):
         np.testing.assert_array_equal(np.array(s.velocity), 0.0)
 
 
+def test_state_period_publishes_the_state_at_most_that_often(rig):
+    """state_period 10 ms on a 2 ms cycle: /clock every cycle, a state every fifth (each
+    still the state of its own time)."""
+    r = rig(cycle_period=0.002, state_period=0.01)
+    start, before = r.now_ns, len(r.states)
+    for k in range(1, 51):  # 100 ms, /clock every cycle, each run before the next
+        r.publish_clock(start + k * 2_000_000)
+        for _ in range(5):
+            r.executor.spin_once(timeout_sec=0.005)
+    r.set_clock(start + 100_000_000)
+    stamps = [_stamp(s) - start for s in r.states[before:]]
+    assert stamps == [k * 10_000_000 for k in range(1, 11)]
+
+
 def test_default_initial_posture_is_the_ready_posture(rig):
     r = rig()
     np.testing.assert_array_equal(_q(r.states[-1]), KIN.ready_posture())

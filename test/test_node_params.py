@@ -129,8 +129,7 @@ def test_generated_parameter_files_carry_the_demos_calibration(context, tmp_path
         for path in paths:
             (name, values), = _sections(path).items()
             nodes[name] = _node_with_params_file(name, path, tmp_path, context)
-            if name != "bag_replay":
-                assert values["use_sim_time"] is True
+            assert values["use_sim_time"] is False  # the system clock, as in a lab
         camera = nodes["skeleton_adapter"].get_parameter("camera_position").value
         np.testing.assert_allclose(camera, setup.camera_in_base.translation, atol=1e-12)
         # the recordings' camera is far from the shipped default [0, 0, 0.4]
@@ -143,6 +142,12 @@ def test_generated_parameter_files_carry_the_demos_calibration(context, tmp_path
         assert set(replay.get_parameter("wait_for_nodes").value) == {
             "skeleton_adapter", "dmp_node", "lwr_driver", "robot_recorder"}
         assert replay.get_parameter("deterministic").value is False
+        # no /clock: the recording's headers on the system clock, the graph's inputs only
+        assert replay.get_parameter("publish_clock").value is False
+        assert replay.get_parameter("restamp").value is True
+        assert set(replay.get_parameter("topics").value) == {"/body_tracking_data",
+                                                            "/experiment/info"}
+        assert nodes["lwr_driver"].get_parameter("state_period").value == pytest.approx(0.01)
     finally:
         for node in nodes.values():
             node.destroy_node()

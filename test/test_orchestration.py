@@ -286,25 +286,32 @@ def test_demo_refuses_a_missing_bag(tmp_path):
         run_demo(tmp_path / "nope", tmp_path / "out", progress=False, quiet=True)
     with pytest.raises(InputError, match="dispatch"):
         run_demo(None, tmp_path / "out", progress=False, quiet=True, dispatch="threads")
+    config = load_graph_config(None)
+    config["demo"]["realtime_clock"] = "gps"
+    expected = r"demo\.realtime_clock: expected one of system, recording"
+    with pytest.raises(InputError, match=expected):
+        run_demo(None, tmp_path / "out", config=config, mode="realtime", progress=False,
+                 quiet=True)  # fmt: skip
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="flaky on a shared 2-core machine since the controller and bag_replay start-up "
-    "changes: the wall-clock driver's joint_states arrive at growing intervals in some runs "
-    "(dmp/start refused, or under 100 joint states recorded); the live graph's timing is "
-    "open work (real-time issue), measured in the closing note",
+    reason="the live graph's timing is the shared 2-core machine's: under load a control "
+    "period of over 100 ms happens (docs/performance.md, 'The live graph'), and the start is "
+    "judged against the longest period of the run",
 )
 def test_realtime_demo_starts_at_the_receivers_onset(tmp_path):
-    """``demo --realtime``: one process per node on the wall clock. The recording plays once
-    every node on simulated time has matched /clock, so the start at the receiver's onset finds
-    the driver's joint states (on a loaded machine a late-discovered driver had none yet and
-    dmp/start was refused). Timing is the machine's: only the start and the stream are judged."""
+    """``demo --realtime``: one process per node on the system clock (no /clock). The replay
+    starts holding the recording's start; once the nodes are discovered the demo schedules it
+    and dmp_node's start at the receiver's onset on the same clock, so the start finds the
+    driver's joint states and the hand, and the robot's recording is read back on the
+    recording's time line (the replay's log gives the mapping). Timing is the machine's: only
+    the start and the stream are judged."""
     result = run_demo(_bundled_bag(), tmp_path / "rt", mode="realtime", progress=False,
                       figures=False, quiet=True)  # fmt: skip
     row = result.metrics["results"][0]
-    assert row["mode"] == "realtime"
+    assert row["mode"] == "realtime" and row["realtime_clock"] == "system"
     # dmp_node starts the motion at its first control cycle at or after the onset (its
     # start_time_s), and its first setpoint is the next cycle's: at most two periods after
     # the onset, the longest period the loop had (node clock)

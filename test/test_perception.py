@@ -430,3 +430,30 @@ def test_detect_onset_is_the_online_detector_over_the_recording(seed):
     expected = _online_onset(t, positions, **kwargs)
     got = detect_onset(t, positions, **kwargs)
     assert got == (pytest.approx(expected, abs=1e-12) if expected is not None else None)
+
+
+#: Clock epochs (ns): zero, the recordings' (1.7e9 s) and the system clock's (1.8e9 s).
+EPOCHS_NS = (0, 100 * 10**9, 1_700_000_000 * 10**9, 1_700_000_000_017_075_563,
+             1_797_500_000 * 10**9, 1_797_506_902_306_802_511)  # fmt: skip
+
+
+@pytest.mark.parametrize("epoch_ns", EPOCHS_NS)
+def test_the_onset_does_not_depend_on_the_clocks_epoch(epoch_ns):
+    """A 30 Hz camera (stamps in whole ns, 33333333 or 33333334 apart) and the default 0.1 s
+    window and duration: window edges and durations fall on three periods, where the round-off
+    of the clock's times in seconds decided whether a sample was in. A short move toward the
+    robot (4 periods at 0.3 m/s, then still; the reach at 2.6 s) is an onset on every clock,
+    online and offline; without the tolerance it was on two epochs of these six (the onset of
+    a KTH recording moved by 1.3 s between the recording's clock and the system clock)."""
+    steps = np.tile([33_333_333, 33_333_333, 33_333_334], 40)[:119]
+    t_ns = np.concatenate([[0], np.cumsum(steps)])
+    i = np.arange(t_ns.size)
+    x = np.where(i < 30, 0.0, -0.01 * np.minimum(i - 29, 4))
+    x = np.where(i < 80, x, x - 0.03 * (i - 79))
+    positions = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    t = (t_ns + epoch_ns) * 1e-9
+    kwargs = {"direction": [-1.0, 0.0, 0.0], "speed_threshold_mps": 0.15}
+    expected = 0.983  # the first move's onset: a t_mean 29.5 periods in
+    for onset in (_online_onset(t, positions, **kwargs), detect_onset(t, positions, **kwargs)):
+        assert onset is not None
+        assert onset - epoch_ns * 1e-9 == pytest.approx(expected, abs=1e-3)

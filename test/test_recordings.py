@@ -449,3 +449,45 @@ def test_bundled_skeleton_follows_the_driver_layout():
     # 30 Hz frames; latency of tens of milliseconds shows as log time after capture time
     assert np.median(np.diff(skeleton.t)) == pytest.approx(1 / 30, abs=1e-3)
     assert 0.03 <= float(np.median(skeleton.log_t - skeleton.t)) <= 0.07
+
+
+def test_restamper_maps_every_header_stamp_and_leaves_the_rest():
+    """Restamper (bag_replay's restamp): each marker's header stamp mapped, an unset stamp (the
+    marker texture's) left at zero, every other field unchanged; a type without a header passes
+    undecoded; an unknown type is refused by name."""
+    from dmp_handover.recordings.restamp import Restamper
+
+    store = jazzy_typestore()
+    t = store.types
+    stamp = t["builtin_interfaces/msg/Time"]
+    marker = t["visualization_msgs/msg/Marker"](
+        header=t["std_msgs/msg/Header"](stamp=stamp(sec=1_700_000_000, nanosec=5), frame_id="cam"),
+        ns="", id=7, type=2, action=0,
+        pose=t["geometry_msgs/msg/Pose"](
+            position=t["geometry_msgs/msg/Point"](x=0.1, y=0.2, z=0.3),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+        scale=t["geometry_msgs/msg/Vector3"](x=0.05, y=0.05, z=0.05),
+        color=t["std_msgs/msg/ColorRGBA"](r=1.0, g=0.0, b=0.0, a=1.0),
+        lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+        points=[], colors=[], texture_resource="",
+        texture=t["sensor_msgs/msg/CompressedImage"](
+            header=t["std_msgs/msg/Header"](stamp=stamp(sec=0, nanosec=0), frame_id=""),
+            format="", data=np.zeros(0, np.uint8)),
+        uv_coordinates=[], text="", mesh_resource="",
+        mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
+        mesh_use_embedded_materials=False,
+    )  # fmt: skip
+    kind = "visualization_msgs/msg/MarkerArray"
+    data = bytes(store.serialize_cdr(t[kind](markers=[marker, marker]), kind))
+    shift = 97_000_000_123_456_789
+    restamp = Restamper(lambda ns: ns + shift)
+    out = store.deserialize_cdr(restamp(data, kind), kind)
+    for m in out.markers:
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (1_797_000_000, 123_456_794)
+        assert (m.texture.header.stamp.sec, m.texture.header.stamp.nanosec) == (0, 0)
+        m.header.stamp.sec, m.header.stamp.nanosec = 1_700_000_000, 5
+    assert bytes(store.serialize_cdr(out, kind)) == data  # nothing else changed
+    text = bytes(store.serialize_cdr(t["std_msgs/msg/String"](data="{}"), "std_msgs/msg/String"))
+    assert restamp(text, "std_msgs/msg/String") is text
+    with pytest.raises(RecordingError, match="nope/msg/Thing"):
+        restamp(text, "nope/msg/Thing")

@@ -12,7 +12,9 @@ detection, as in the separate processes) on the same bag::
 
     python tools/replay_processes.py bags/handover_03 bags/handover_00
 
-The numbers depend on this machine's load: dmp_node runs on the wall clock here.
+The nodes run on the system clock, as ``dmp-handover params`` writes them (the replay restamps
+the recording's headers; its log gives where the recording's time is on the system clock). The
+numbers depend on this machine's load: dmp_node runs on the wall clock here.
 """
 
 from __future__ import annotations
@@ -84,22 +86,27 @@ def run_separate(bag: Path, workdir: Path, timeout_s: float = 120.0, rate: float
 
 
 def evaluate_robot(bag: Path, robot: Path) -> dict:
-    """Final error at the exchange (the demo's metric) and the motion's start, from a robot bag."""
-    from dmp_handover.experiment import metrics
-    from dmp_handover.experiment.evaluate import load_trial
+    """The demo's metrics (``orchestration.demo_metrics``: the final error at the exchange, to
+    the giver's hand plus the DMP's exchange offset) and the motion's start, from a robot bag."""
+    from dmp_handover.calibration import recording_parameters
+    from dmp_handover.control.dmp_config import configured_dmp
     from dmp_handover.kinematics import LwrKinematics
-    from dmp_handover.orchestration import demo_setup, read_robot_run
+    from dmp_handover.nodes.dmp_node import formulation_label
+    from dmp_handover.orchestration import read_robot_run
+    from dmp_handover.orchestration.realtime import replay_time_origin_ns
+    from dmp_handover.orchestration.results import demo_metrics
 
-    setup = demo_setup(bag)
-    run = read_robot_run(robot, setup.first_ns, LwrKinematics().joint_names)
-    trial = load_trial(bag)
+    parameters, setup = recording_parameters(bag)
+    # on the system clock (dmp-handover params): the recording's time line from the replay's log
+    origin = replay_time_origin_ns(robot.parent / "bag_replay.log", setup.first_ns)
+    run = read_robot_run(robot, origin, LwrKinematics().joint_names)
     calibration = {"posture_error_rad": float(np.max(np.abs(run.joints[0] - setup.initial_posture)))
                    if run.joints.size else None, "run": run}  # fmt: skip
     if run.t_setpoint.size == 0:
         return {"final_error_m": None, "motion_start_s": None, **calibration}
-    final = metrics.final_error(run.t_tool, run.tool, trial.t_giver, trial.giver,
-                                setup.exchange_time_s)  # fmt: skip
-    return {"final_error_m": float(final), "motion_start_s": float(run.t_setpoint[0]),
+    dmp = configured_dmp(parameters["dmp_node"])
+    row = demo_metrics(setup, run, dmp, formulation_label(dmp))[0]["results"][0]
+    return {"final_error_m": float(row["final_error_m"]), "motion_start_s": row["motion_start_s"],
             **calibration}  # fmt: skip
 
 

@@ -1,7 +1,8 @@
 """The real-time demo against the deterministic one, recording by recording.
 
-``dmp-handover demo --realtime`` runs one process per node on the wall clock (``/clock`` from
-``bag_replay`` every control period); ``dmp-handover demo`` steps simulated time and runs every
+``dmp-handover demo --realtime`` runs one process per node on the wall clock: on the system
+clock (the default; no ``/clock``, the replay's headers restamped) or on the recording's
+``/clock`` (``demo.realtime_clock``); ``dmp-handover demo`` steps simulated time and runs every
 callback before the next step. The robot should not notice the difference: for each recording
 and start mode (``receiver_onset``: ``dmp/start`` called at the recorded receiver's onset;
 ``auto``: dmp_node's own onset detection) this module runs both and compares
@@ -44,11 +45,17 @@ def bundled_recordings(root: Path | None = None) -> list[Path]:
     return found
 
 
-def _run(bag: Path, start: str, mode: str, out: Path) -> dict[str, Any]:
-    from dmp_handover.orchestration import run_demo
+#: ``demo.realtime_clock`` values (:data:`dmp_handover.orchestration.realtime.REALTIME_CLOCKS`).
+CLOCKS = ("system", "recording")
 
-    result = run_demo(bag=bag, out_dir=out, start=start, mode=mode, progress=False,
-                      figures=False, quiet=True)  # fmt: skip
+
+def _run(bag: Path, start: str, mode: str, out: Path, clock: str = "system") -> dict[str, Any]:
+    from dmp_handover.orchestration import load_graph_config, run_demo
+
+    config = load_graph_config(None)
+    config["demo"]["realtime_clock"] = clock
+    result = run_demo(bag=bag, out_dir=out, config=config, start=start, mode=mode,
+                      progress=False, figures=False, quiet=True)  # fmt: skip
     return result.metrics["results"][0]
 
 
@@ -61,38 +68,45 @@ def _difference(a: float | None, b: float | None) -> float | None:
     return abs(float(a) - float(b))
 
 
-def compare(bag: Path, start: str, workdir: Path) -> dict[str, Any]:
-    """Run the deterministic and the real-time demo on ``bag`` with ``start``; one row.
+def compare(bag: Path, start: str, workdir: Path,
+            clocks: Sequence[str] = ("system",)) -> list[dict[str, Any]]:  # fmt: skip
+    """Run the deterministic demo on ``bag`` with ``start``, then the real-time demo on each of
+    ``clocks``; one row per clock.
 
-    A real-time run that fails (a node that could not start, a refused ``dmp/start``) is a row
-    with its ``error`` and no agreement, not an exception: the table goes on.
+    A run that fails (a node that could not start, a refused ``dmp/start``) is a row with its
+    ``error`` and no agreement, not an exception: the table goes on.
     """
     from dmp_handover.errors import InputError, RecordingError
 
     name = f"{Path(bag).name}_{start}"
-    row: dict[str, Any] = {"bag": str(bag), "start": start, "deterministic": None}
     try:
         det = _run(Path(bag), start, "deterministic", workdir / f"{name}_det")
     except (InputError, RecordingError, RuntimeError) as exc:  # e.g. a receiver never moving
-        row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
-        return row
-    row["deterministic"] = det
-    try:
-        rt = _run(Path(bag), start, "realtime", workdir / f"{name}_rt")
-    except RuntimeError as exc:
-        row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
-        return row
-    row["realtime"] = rt
-    diffs = {
-        "final_error_m": _difference(det["final_error_m"], rt["final_error_m"]),
-        "time_to_goal_s": _difference(det["time_to_goal_s"], rt["time_to_goal_s"]),
-        "motion_start_s": _difference(det["motion_start_s"], rt["motion_start_s"]),
-    }
-    row["differences"] = diffs
-    bounds = {"final_error_m": FINAL_ERROR_TOLERANCE_M,
-              "time_to_goal_s": TIME_TO_GOAL_TOLERANCE_S, "motion_start_s": START_TOLERANCE_S}
-    row["agrees"] = all(d is not None and d <= bounds[k] for k, d in diffs.items())
-    return row
+        return [{"bag": str(bag), "start": start, "clock": clock, "deterministic": None,
+                 "realtime": None, "error": " ".join(str(exc).split()), "agrees": False}
+                for clock in clocks]  # fmt: skip
+    rows = []
+    for clock in clocks:
+        row: dict[str, Any] = {"bag": str(bag), "start": start, "clock": clock,
+                               "deterministic": det}  # fmt: skip
+        rows.append(row)
+        try:
+            rt = _run(Path(bag), start, "realtime", workdir / f"{name}_{clock}_rt", clock)
+        except RuntimeError as exc:
+            row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
+            continue
+        row["realtime"] = rt
+        diffs = {
+            "final_error_m": _difference(det["final_error_m"], rt["final_error_m"]),
+            "time_to_goal_s": _difference(det["time_to_goal_s"], rt["time_to_goal_s"]),
+            "motion_start_s": _difference(det["motion_start_s"], rt["motion_start_s"]),
+        }
+        row["differences"] = diffs
+        bounds = {"final_error_m": FINAL_ERROR_TOLERANCE_M,
+                  "time_to_goal_s": TIME_TO_GOAL_TOLERANCE_S,
+                  "motion_start_s": START_TOLERANCE_S}  # fmt: skip
+        row["agrees"] = all(d is not None and d <= bounds[k] for k, d in diffs.items())
+    return rows
 
 
 def run_comparison(
@@ -100,11 +114,16 @@ def run_comparison(
     starts: Sequence[str] = START_MODES,
     workdir: Path | None = None,
     progress: bool = True,
+    clocks: Sequence[str] = ("system",),
 ) -> dict[str, Any]:
-    """:func:`compare` over ``bags`` (default: :func:`bundled_recordings`) and ``starts``."""
+    """:func:`compare` over ``bags`` (default: :func:`bundled_recordings`), ``starts`` and
+    ``clocks`` (the real-time runs of one recording and start side by side)."""
     for start in starts:
         if start not in START_MODES:
             raise ValueError(f"start: expected one of {', '.join(START_MODES)}, got {start!r}")
+    for clock in clocks:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
     bags = list(bags) if bags is not None else bundled_recordings()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     load_before = os.getloadavg()[0]
@@ -118,7 +137,7 @@ def run_comparison(
 
             jobs = tqdm(jobs, desc="real time vs deterministic", unit="run")
         for bag, start in jobs:
-            rows.append(compare(Path(bag), start, base))
+            rows.extend(compare(Path(bag), start, base, clocks))
     return {"rows": rows, "load_before": load_before, "load_after": os.getloadavg()[0],
             "cpus": os.cpu_count(), "wall_s": time.perf_counter() - started}  # fmt: skip
 
@@ -140,20 +159,20 @@ def format_table(report: dict[str, Any]) -> str:
         f"cm, time to goal {TIME_TO_GOAL_TOLERANCE_S * 1e3:g} ms, start "
         f"{START_TOLERANCE_S * 1e3:g} ms.",
         "",
-        "| recording | start | final error det / rt (cm) | time to goal det / rt (s) | "
-        "start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
-        "|---|---|---|---|---|---|---|---|",
+        "| recording | start | rt clock | final error det / rt (cm) | time to goal det / rt (s) "
+        "| start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in report["rows"]:
         det, rt = row["deterministic"], row["realtime"]
-        name = Path(row["bag"]).name
+        name = f"{Path(row['bag']).name} | {row['start']} | {row.get('clock', 'system')}"
         if det is None:
-            lines.append(f"| {name} | {row['start']} | - | - | - | - | - | "
+            lines.append(f"| {name} | - | - | - | - | - | "
                          f"no: {row['error'][:80]} |")  # fmt: skip
             continue
         if rt is None:
             lines.append(
-                f"| {name} | {row['start']} | {_cm(det['final_error_m'])} / - | "
+                f"| {name} | {_cm(det['final_error_m'])} / - | "
                 f"{_s(det['time_to_goal_s'])} / - | {_s(det['motion_start_s'])} / - | - | - | "
                 f"no: {row['error'][:80]} |"
             )
@@ -161,7 +180,7 @@ def format_table(report: dict[str, Any]) -> str:
         late = rt["dmp_late_cycles"] / max(1, rt["dmp_cycles"])
         cpu = ", ".join(f"{k} {v:.0%}" for k, v in sorted(rt.get("cpu_share", {}).items()))
         lines.append(
-            f"| {name} | {row['start']} | {_cm(det['final_error_m'])} / "
+            f"| {name} | {_cm(det['final_error_m'])} / "
             f"{_cm(rt['final_error_m'])} | {_s(det['time_to_goal_s'])} / "
             f"{_s(rt['time_to_goal_s'])} | {_s(det['motion_start_s'])} / "
             f"{_s(rt['motion_start_s'])} | {rt['dmp_rate_hz']:.0f}, {late:.1%} | {cpu} | "

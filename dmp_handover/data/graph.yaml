@@ -45,6 +45,12 @@ demo:
   #                   from the mocap, as `dmp-handover evaluate` starts its DMPs)
   #   auto            dmp_node's own onset detection of the giver's hand moving toward it
   start: receiver_onset
+  # `demo --realtime`: the clock the node processes run on
+  #   system     the system clock, as in a lab: no /clock; bag_replay plays the skeleton and
+  #              the recording's metadata with their header stamps on the system clock
+  #              (restamp), as a live camera stamps its data
+  #   recording  the recording's /clock (use_sim_time), published every clock_step_s
+  realtime_clock: system
   # Camera pose (depth_camera_link in lwr_base) when the recording carries no camera_in_mocap.
   camera_in_lwr_base:
     position: [0.0, 0.0, 0.4]

@@ -5,7 +5,11 @@ Two modes:
 - real time (``deterministic: false``): messages are published when the bag's log time, run at
   ``rate`` times real time from ``start_offset`` seconds after the bag's first message, reaches
   them; ``/clock`` follows the same time every ``clock_period_s`` (wall clock). ``loop`` starts
-  over at the end.
+  over at the end. For a graph on the system clock (no ``/clock``, as in a lab),
+  ``publish_clock: false`` and ``restamp: true`` give every played header the system time its
+  recording time plays at (:mod:`dmp_handover.recordings.restamp`), and ``start_at_s`` plays the
+  recording's start at a given system time, so that another node can be scheduled on it (the
+  log line "started playing" gives the mapping).
 - deterministic (``deterministic: true``): simulated time advances by ``clock_step`` per step,
   with no reference to the wall clock. :meth:`BagReplay.step` publishes every message with log
   time <= the new simulated time, then ``/clock``; the standalone node steps as fast as it can,
@@ -73,6 +77,7 @@ from dmp_handover.nodes._runtime import (
     run_node,
 )
 from dmp_handover.recordings.bag import RawMessage, iterate_connections, open_bag
+from dmp_handover.recordings.restamp import Restamper
 
 PARAMETERS = (
     ParameterSpec(
@@ -130,6 +135,27 @@ PARAMETERS = (
         "play --clock does",
         low=0.0,
         high=10.0,
+    ),
+    ParameterSpec(
+        "restamp",
+        False,
+        "real-time mode: header stamps on the system clock, as a live sensor stamps its data: "
+        "every non-zero std_msgs/Header stamp of a played message becomes the system time its "
+        "recording time plays at (for a graph on the system clock: publish_clock false, the "
+        "nodes' use_sim_time false); false = the recorded stamps",
+        read_only=True,
+    ),
+    ParameterSpec(
+        "start_at_s",
+        0.0,
+        "real-time mode: system time (s since the epoch) at which the recording's start "
+        "(start_offset) plays, so that other nodes can be scheduled on the same clock; 0 = "
+        "after delay_s and the discovery wait; a time already past when the wait ends plays "
+        "from where the recording is at that time, with a warning. Settable until the first "
+        "message plays (an orchestrator starts the replay with a far start, waits for its "
+        "'started playing' log line, then sets the start it schedules the other nodes on)",
+        low=0.0,
+        high=1.0e10,
     ),
     ParameterSpec(
         "delay_s",
@@ -355,6 +381,10 @@ class BagReplay(Node):
         self._publish_clock = bool(values["publish_clock"])
         self._sync_timeout_s = float(values["sync_timeout_s"])
         self._deterministic = bool(values["deterministic"])
+        self._restamp = bool(values["restamp"])
+        self._start_at_ns = round(float(values["start_at_s"]) * 1e9)
+        if self._deterministic and (self._restamp or self._start_at_ns):
+            raise ValueError("restamp, start_at_s: real-time mode only (deterministic is true)")
 
         self.bag_path = Path(values["bag"]) if values["bag"] else _default_bag()
         opened = _RawBag(self.bag_path)  # its first pass is the replay's (no second opening)
@@ -391,6 +421,15 @@ class BagReplay(Node):
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._anchor: tuple[int, int] | None = None  # (steady ns, sim ns) of real-time playback
+        self._system_anchor_ns = 0  # system time at which the anchor's sim ns plays
+        self._restamper = None
+        if self._restamp:
+            self._restamper = Restamper(self._system_time_of)
+            for topic, msgtype in self._topics.items():  # their code generated now, not later
+                try:
+                    self._restamper.has_header(msgtype)
+                except RecordingError as exc:
+                    self.get_logger().warning(f"{topic}: {exc}: played with its recorded stamps")
         self._sync_topic = values["sync_topic"]
         self._sync_type = values["sync_type"]
         self._sync_subscription = None
@@ -463,7 +502,14 @@ class BagReplay(Node):
         """Publish every pending message with log time <= ``sim_ns``."""
         while self._pending is not None and self._pending.timestamp_ns <= sim_ns:
             raw = self._pending
-            self._bag_publishers[raw.topic].publish(bytes(raw.data))
+            data = bytes(raw.data)
+            if self._restamper is not None:
+                try:
+                    data = self._restamper(data, raw.msgtype)
+                except RecordingError as exc:
+                    self.get_logger().error(f"{raw.topic}: {exc}: played as recorded",
+                                            throttle_duration_sec=5.0)  # fmt: skip
+            self._bag_publishers[raw.topic].publish(data)
             self.published_count += 1
             self._pending = next(self._messages, None) if self._messages is not None else None
 
@@ -575,7 +621,6 @@ class BagReplay(Node):
                     self._publish_time(self.sim_time_ns)  # the clock holds the start meanwhile
                     return
                 self._playing_started = True
-                self.get_logger().info(f"started playing at x{self._rate:g} real time")
             self._real_time_tick()
         elif not self._sync_topic:
             self.step()
@@ -667,11 +712,47 @@ class BagReplay(Node):
         if self._last_step_wall and not self.done:
             self._synced_step()
 
+    def _system_time_of(self, sim_ns: int) -> int:
+        """The system time (ns) at which the recording's time ``sim_ns`` plays (restamp)."""
+        return self._system_anchor_ns + round((sim_ns - self._anchor[1]) / self._rate)
+
+    def _set_anchor(self, steady_ns: int, sim_ns: int) -> None:
+        """Real time from here: ``sim_ns`` plays now (steady ``steady_ns``)."""
+        self._anchor = (steady_ns, sim_ns)
+        self._system_anchor_ns = time.time_ns() - (self._steady.now().nanoseconds - steady_ns)
+
+    def _first_anchor(self, steady_ns: int) -> None:
+        """The start of playing: now, or at ``start_at_s`` (the steady time it maps to);
+        logged with the mapping of the recording's time to the system clock."""
+        if not self._start_at_ns:
+            self._set_anchor(steady_ns, self.sim_time_ns)
+        else:
+            ahead_ns = self._start_at_ns - time.time_ns()  # > 0: the wait ended early
+            if ahead_ns < 0:
+                self.get_logger().warning(
+                    f"start_at_s {self._start_at_ns * 1e-9:.3f} passed {-ahead_ns * 1e-9:.3f} s "
+                    "before the nodes were ready: playing from where the recording is now"
+                )
+            self._anchor = (steady_ns + ahead_ns, self.sim_time_ns)
+            self._system_anchor_ns = self._start_at_ns
+        self.get_logger().info(
+            f"started playing at x{self._rate:g} real time: recording time "
+            f"{self._anchor[1] * 1e-9:.9f} s plays at system time "
+            f"{self._system_anchor_ns * 1e-9:.9f} s"
+            + (" (header stamps on the system clock)" if self._restamp else "")
+        )
+
     def _real_time_tick(self) -> None:
         with self._lock:
             now = self._steady.now().nanoseconds
             if self._anchor is None:
-                self._anchor = (now, self.sim_time_ns)
+                if self.loop_count == 0 and self.sim_time_ns == self.start_time_ns:
+                    self._first_anchor(now)
+                else:  # a rate change re-anchors where the replay is
+                    self._set_anchor(now, self.sim_time_ns)
+            if now < self._anchor[0]:  # start_at_s not yet come
+                self._publish_time(self.sim_time_ns)
+                return
             target = self._anchor[1] + round((now - self._anchor[0]) * self._rate)
             if self._pending is None:
                 if not self._loop:
@@ -679,7 +760,7 @@ class BagReplay(Node):
                     return
                 self._rewind()
                 self.loop_count += 1
-                self._anchor = (now, self.sim_time_ns)
+                self._set_anchor(now, self.sim_time_ns)
                 target = self.sim_time_ns
             if 0 < self._max_clock_step_ns < target - self.sim_time_ns:
                 target = self.sim_time_ns + self._max_clock_step_ns  # behind: catching up
@@ -710,6 +791,17 @@ class BagReplay(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         with self._lock:
             for p in parameters:
+                if p.name == "start_at_s":
+                    if self._deterministic:
+                        return SetParametersResult(successful=False,
+                                                   reason="start_at_s: real-time mode only")
+                    if self.published_count or self.loop_count:
+                        return SetParametersResult(
+                            successful=False, reason="start_at_s: the recording already plays")
+            for p in parameters:
+                if p.name == "start_at_s":  # a new start before anything played: re-anchored
+                    self._start_at_ns = round(float(p.value) * 1e9)
+                    self._anchor = None
                 if p.name == "rate":
                     self._rate = float(p.value)
                     self._anchor = None  # re-anchor at the current simulated time

@@ -11,8 +11,9 @@ setpoints it returns and the RViz markers, and logs its events (warnings throttl
 The published ``lwr/joint_trajectory`` has one point: the header stamp is the time the
 setpoint is meant for (the tick's time on the node clock), the point holds the joint
 positions, velocities and accelerations of the envelope's trajectory at that time, and its
-``time_from_start`` is the nominal period, for which a driver may follow that state (until the
-next setpoint is due), as the mock ``lwr_driver`` does.
+``time_from_start`` is ``setpoint_hold_s`` (10 ms; at least the period), for which a driver may
+follow that state until the next setpoint comes, as the mock ``lwr_driver`` does: a cycle that
+comes late (a loaded machine) then neither stops the arm nor makes it catch up.
 
 ``output`` chooses where the setpoints go: ``lwr`` (``lwr/joint_trajectory`` as above, for the
 mock LWR), ``joint_trajectory_controller`` (ros2_control: the same one-point
@@ -257,6 +258,15 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         choices=OUTPUTS, read_only=True,
     ),
     ParameterSpec(
+        "setpoint_hold_s", 0.01,
+        "output lwr: time_from_start of each setpoint, how long the driver may follow its "
+        "state (position, velocity, acceleration) when the next one is late, s (at least the "
+        "period): a late cycle then neither stops the arm nor makes it catch up; 10 ms at "
+        "1.2 m/s is 12 mm past the last setpoint the envelope checked, inside its 20 mm "
+        "workspace margin",
+        0.0, 0.1, read_only=True,
+    ),
+    ParameterSpec(
         "command_topic", "",
         "topic of the setpoints; empty: lwr/joint_trajectory, "
         "joint_trajectory_controller/joint_trajectory or forward_position_controller/commands "
@@ -397,9 +407,11 @@ class DmpNode(Node):
         )
         self._trajectory = JointTrajectory(joint_names=list(self._joint_names))
         self._trajectory.header.frame_id = self._frame
-        self._point = JointTrajectoryPoint(
-            time_from_start=Duration(sec=0, nanosec=round(self._period_s * 1e9))
-        )
+        hold_s = self._period_s
+        if self._output == "lwr":
+            hold_s = max(hold_s, float(self._params["setpoint_hold_s"]))
+        self._point = JointTrajectoryPoint(time_from_start=Duration(sec=0,
+                                                                    nanosec=round(hold_s * 1e9)))
         self._trajectory.points = [self._point]
         self._commands = Float64MultiArray()
         self._cartesian = PoseStamped()

@@ -6,6 +6,8 @@ position, velocity; stamped with the time of the state on the node clock) and ``
 (``geometry_msgs/PoseStamped`` in ``frame_id``: the tool pose, forward kinematics of the same
 joint state).
 
+With ``state_period`` the state is published at most that often (every cycle by default).
+
 Commands. A single point is a setpoint. With ``velocities`` it is a state followed for its
 ``time_from_start`` (at least one cycle), moving at that velocity with the acceleration of the
 stream (from the previous setpoint), then held: a stream that stops leaves no stale velocity
@@ -76,6 +78,17 @@ PARAMETERS = (
         "control cycle, s (FRI: 1 ms); the node integrates and publishes at this period",
         low=0.001,
         high=0.1,
+        read_only=True,
+    ),
+    ParameterSpec(
+        "state_period",
+        0.0,
+        "joint_states and lwr/ee_pose at most this often on the node clock, s (the first "
+        "cycle at or past it; as ros2_control's state publish rate): a consumer that closes "
+        "no loop on them needs fewer than one per cycle, and each costs its subscribers a "
+        "wake-up; 0 = every cycle",
+        low=0.0,
+        high=1.0,
         read_only=True,
     ),
     ParameterSpec(
@@ -182,6 +195,8 @@ class LwrDriver(Node):
             )
         k = self.kinematics
         self._cycle_ns = round(float(values["cycle_period"]) * 1e9)
+        self._state_period_ns = round(float(values["state_period"]) * 1e9)
+        self._state_ns: int | None = None  # the time of the last published state
         self.dynamics = JointDynamics(
             q0,
             k.lower,
@@ -356,7 +371,9 @@ class LwrDriver(Node):
             self._time_ns = now_ns
         self._window.record(now_ns, min(cycles, limit), jump_s)
         self._count_limits()
-        self._publish()
+        if self._state_ns is None or skipped or self._time_ns < self._state_ns \
+                or self._time_ns - self._state_ns >= self._state_period_ns:
+            self._publish()
 
     # -- diagnostics -----------------------------------------------------------------------------
     def _count_limits(self) -> None:
@@ -441,6 +458,7 @@ class LwrDriver(Node):
                 raise
 
     def _publish_state(self) -> None:
+        self._state_ns = self._time_ns
         stamp = self._joint_state.header.stamp
         stamp.sec, stamp.nanosec = divmod(self._time_ns, 1_000_000_000)
         self._joint_state.position = self.dynamics.q.tolist()

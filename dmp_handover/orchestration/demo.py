@@ -16,7 +16,7 @@ import numpy as np
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration.config import DRIVER_INITIAL_POSTURE, load_graph_config
 from dmp_handover.orchestration.graph import Graph, build_graph
-from dmp_handover.orchestration.realtime import run_processes
+from dmp_handover.orchestration.realtime import REALTIME_CLOCKS, run_processes
 from dmp_handover.orchestration.results import (
     RobotRun,
     demo_figures,
@@ -229,6 +229,9 @@ def run_demo(
         raise InputError(f"mode: expected deterministic or realtime, got {mode!r}")
     if dispatch not in ("direct", "executor"):
         raise InputError(f"dispatch: expected direct or executor, got {dispatch!r}")
+    if demo_cfg.get("realtime_clock", "system") not in REALTIME_CLOCKS:
+        raise InputError(f"demo.realtime_clock: expected one of {', '.join(REALTIME_CLOCKS)}, "
+                         f"got {demo_cfg['realtime_clock']!r}")  # fmt: skip
     if demo_cfg.get("start", "receiver_onset") not in ("receiver_onset", "auto"):
         raise InputError(f"demo.start: expected receiver_onset or auto, got {demo_cfg['start']!r}")
     bag = Path(bag) if bag is not None else Path(default_demo_bag())
@@ -261,7 +264,7 @@ def run_demo(
     from dmp_handover.kinematics import LwrKinematics
 
     k = LwrKinematics()
-    run = read_robot_run(robot_dir, setup.first_ns, k.joint_names)
+    run = read_robot_run(robot_dir, stats.get("time_origin_ns", setup.first_ns), k.joint_names)
     metrics, reference = demo_metrics(setup, run, dmp, label)
     metrics["results"][0].update(
         {
@@ -274,6 +277,7 @@ def run_demo(
             "dmp_cycles": stats["cycles"],
             "dmp_late_cycles": stats["late_cycles"],
             **({"cpu_share": stats["cpu_share"]} if "cpu_share" in stats else {}),
+            **({"realtime_clock": stats["clock"]} if "clock" in stats else {}),
             "start": demo_cfg.get("start", "receiver_onset"),
             "camera_from": setup.camera_from,
             "initial_ik_error_m": setup.initial_error_m,

@@ -140,12 +140,12 @@ def process_command(name: str, entry: Mapping[str, Any], parameters: Mapping[str
     params_file.write_text(yaml.safe_dump({name: {"ros__parameters": dict(parameters)}}))
     command = [str(executable_path(entry["executable"])), "--ros-args", "-r", f"__node:={name}",
                "--params-file", str(params_file)]  # fmt: skip
-    nice = int(entry.get("nice", 0))
-    if nice and can_renice(nice):  # a priority the process may take (root, CAP_SYS_NICE)
-        command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
     if os.environ.get(PROFILE_ENV):  # each node under cProfile: WORKDIR/<node>.prof at its exit
         command = [sys.executable, "-m", "cProfile", "-o", str(workdir / f"{name}.prof"),
                    *command]  # fmt: skip
+    nice = int(entry.get("nice", 0))
+    if nice and can_renice(nice):  # a priority the process may take (root, CAP_SYS_NICE)
+        command = [shutil.which("nice") or "nice", "-n", str(nice), *command]
     for source, target in entry["remappings"].items():
         command += ["-r", f"{source}:={target}"]
     return command

@@ -40,6 +40,7 @@ __all__ = [
     "DEFAULT_MAX_GAP_S",
     "DEFAULT_SPEED_THRESHOLD_MPS",
     "DEFAULT_WINDOW_S",
+    "TIME_TOLERANCE_S",
     "OnsetDetector",
     "detect_onset",
 ]
@@ -48,6 +49,12 @@ DEFAULT_SPEED_THRESHOLD_MPS = 0.05
 DEFAULT_DURATION_S = 0.1
 DEFAULT_WINDOW_S = 0.1
 DEFAULT_MAX_GAP_S = 0.25
+#: Times closer than this (s) compare as equal in the window, gap and duration rules: a sample
+#: exactly ``window_s`` old (a 30 Hz camera, a 0.1 s window) is in the window on every clock,
+#: where the round-off of clock times (2.4e-7 s near 1.7e9 s since the epoch) put it in or out
+#: depending on the clock's epoch (the onset of one recording moved by 0.2 s between the
+#: recording's clock and the system clock). Far below any sampling period.
+TIME_TOLERANCE_S = 1e-6
 
 
 def _nonnegative(value: float, name: str, strict: bool = False) -> float:
@@ -163,19 +170,20 @@ class OnsetDetector:
             return False
         if self.direction is not None and p.shape != self.direction.shape:
             return False
+        tol = TIME_TOLERANCE_S
         if self._samples:
             last_t, last_p = self._samples[-1]
             if p.shape != last_p.shape or t < last_t:
                 self.reset()
             elif t == last_t:
                 return False
-            elif t - last_t > self.max_gap_s:
+            elif t - last_t > self.max_gap_s + tol:
                 self._samples.clear()
                 self._run_start = None
         self._samples.append((t, p))
-        while len(self._samples) > 2 and self._samples[0][0] < t - self.window_s:
+        while len(self._samples) > 2 and self._samples[0][0] < t - self.window_s - tol:
             self._samples.popleft()
-        if len(self._samples) < 2 or t - self._samples[0][0] < 0.5 * self.window_s:
+        if len(self._samples) < 2 or t - self._samples[0][0] < 0.5 * self.window_s - tol:
             return False  # too short a history (start, reset, after a long gap): no estimate
         times = np.fromiter((s[0] for s in self._samples), float, len(self._samples))
         points = np.stack([s[1] for s in self._samples])
@@ -192,7 +200,7 @@ class OnsetDetector:
             return False
         if self._run_start is None:
             self._run_start = t_mean
-        if t_mean - self._run_start >= self.duration_s:
+        if t_mean - self._run_start >= self.duration_s - tol:
             self._onset_time = self._run_start
             return True
         return False
@@ -262,21 +270,23 @@ def _speed_estimates(
 
     Sample k's window is the samples from ``j_k = min(k - 1, max(s_k, i_k))`` to k, with
     ``s_k`` the first sample after the last gap longer than ``max_gap_s`` and ``i_k`` the
-    first sample at or after ``t_k - window_s`` (the online deque keeps at least two); it
+    first sample at or after ``t_k - window_s`` (both to :data:`TIME_TOLERANCE_S`; the online
+    deque keeps at least two); it
     gives an estimate when it spans at least half a window. ``segment`` is ``s_k``.
     """
     n = len(times)
     if n < 2:
         return None
-    gaps = np.flatnonzero(np.diff(times) > detector.max_gap_s) + 1
+    tol = TIME_TOLERANCE_S
+    gaps = np.flatnonzero(np.diff(times) > detector.max_gap_s + tol) + 1
     segment_start = np.zeros(n, dtype=np.int64)
     segment_start[gaps] = gaps
     segment_start = np.maximum.accumulate(segment_start)
     k = np.arange(n)
-    first = np.searchsorted(times, times - detector.window_s, side="left")
+    first = np.searchsorted(times, times - detector.window_s - tol, side="left")
     first = np.minimum(k - 1, np.maximum(segment_start, first))
     span = times - times[np.maximum(first, 0)]
-    estimate = (k > segment_start) & (span >= 0.5 * detector.window_s)
+    estimate = (k > segment_start) & (span >= 0.5 * detector.window_s - tol)
     if not estimate.any():
         return None
     k, first = k[estimate], first[estimate]
@@ -318,7 +328,8 @@ def _onset_vectorised(times: NDArray[np.float64], points: NDArray[np.float64],
         return None
     t_mean, speed, segment = estimates
     fast, run_first = _runs(speed, segment, detector.speed_threshold_mps)
-    held = fast & (t_mean - t_mean[np.maximum(run_first, 0)] >= detector.duration_s)
+    elapsed = t_mean - t_mean[np.maximum(run_first, 0)]
+    held = fast & (elapsed >= detector.duration_s - TIME_TOLERANCE_S)
     if not held.any():
         return None
     return float(t_mean[run_first[int(np.argmax(held))]])
