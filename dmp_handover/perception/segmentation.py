@@ -36,6 +36,7 @@ from dmp_handover.perception.onset import (
     DEFAULT_MAX_GAP_S,
     DEFAULT_SPEED_THRESHOLD_MPS,
     DEFAULT_WINDOW_S,
+    TIME_TOLERANCE_S,
     OnsetDetector,
     _runs,
     _speed_estimates,
@@ -149,7 +150,8 @@ def detect_reach_onset(
     # a run's length is its last estimate's time minus its first's
     continues = np.r_[fast[1:] & (run_first[1:] == run_first[:-1]), False]
     last_of_run = fast & ~continues
-    lasting = set(run_first[last_of_run & (run_length >= detector.duration_s)].tolist())
+    held = run_length >= detector.duration_s - TIME_TOLERANCE_S  # as detect_onset
+    lasting = set(run_first[last_of_run & held].tolist())
     if not lasting:
         return None
     window = t_mean <= before if before is not None else np.ones(len(speed), dtype=bool)
