@@ -320,7 +320,9 @@ def render(docs: list[NodeDoc]) -> str:
         "shoulder, and the robot's initial posture is the inverse kinematics of the receiver's "
         "hand at the start of the recording, so the robot starts where the human it replaces "
         "started. Every node also has rclpy's standard parameters `use_sim_time` (true in the "
-        "demo: the nodes run on the recording's `/clock`) and `start_type_description_service`.",
+        "deterministic demo: the nodes run on the recording's `/clock`; false in `demo "
+        "--realtime` and the files of `dmp-handover params`: the system clock, as in a lab) "
+        "and `start_type_description_service`.",
         "",
         "## Nodes",
     ]
