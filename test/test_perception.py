@@ -443,8 +443,9 @@ def test_the_onset_does_not_depend_on_the_clocks_epoch(epoch_ns):
     window and duration: window edges and durations fall on three periods, where the round-off
     of the clock's times in seconds decided whether a sample was in. A short move toward the
     robot (4 periods at 0.3 m/s, then still; the reach at 2.6 s) is an onset on every clock,
-    online and offline; without the tolerance it was on two epochs of these six (the auto start
-    on a KTH recording moved by 0.24 s between the recording's clock and the system clock)."""
+    online and offline; without the tolerance it was missed on two epochs of these six (the
+    auto start on a KTH recording moved by 0.24 s between the recording's clock and the system
+    clock)."""
     steps = np.tile([33_333_333, 33_333_333, 33_333_334], 40)[:119]
     t_ns = np.concatenate([[0], np.cumsum(steps)])
     i = np.arange(t_ns.size)
