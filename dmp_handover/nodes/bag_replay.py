@@ -802,7 +802,7 @@ class BagReplay(Node):
                 if p.name == "start_at_s":  # a new start before anything played: re-anchored
                     self._start_at_ns = round(float(p.value) * 1e9)
                     self._anchor = None
-                if p.name == "rate":
+                elif p.name == "rate":
                     self._rate = float(p.value)
                     self._anchor = None  # re-anchor at the current simulated time
                 elif p.name == "exit_when_done":

@@ -371,7 +371,8 @@ class LwrDriver(Node):
             self._time_ns = now_ns
         self._window.record(now_ns, min(cycles, limit), jump_s)
         self._count_limits()
-        if self._state_ns is None or skipped or self._time_ns < self._state_ns \
+        # (a clock that went back published above, and reset the state's time with it)
+        if self._state_ns is None or skipped \
                 or self._time_ns - self._state_ns >= self._state_period_ns:
             self._publish()
 

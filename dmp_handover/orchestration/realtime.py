@@ -187,21 +187,19 @@ def _ns(seconds: str) -> int:
 
 
 def _set_parameter(node, target: str, name: str, value: float, timeout_s: float = 10.0) -> None:
-    """Set ``target``'s parameter ``name`` through its parameter service, or raise."""
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    from rcl_interfaces.msg import ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
+    """Set ``target``'s parameter ``name`` through its parameter services (rclpy's
+    ``AsyncParameterClient``), or raise."""
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
 
-    client = node.create_client(SetParameters, f"/{target}/set_parameters")
+    client = AsyncParameterClient(node, target)
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
-        if not client.wait_for_service(timeout_sec=timeout_s):
-            raise RuntimeError(f"{target}: no parameter service within {timeout_s:g} s")
-        value_msg = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
-        future = client.call_async(SetParameters.Request(
-            parameters=[ParameterMsg(name=name, value=value_msg)]))
+        if not client.wait_for_services(timeout_sec=timeout_s):
+            raise RuntimeError(f"{target}: no parameter services within {timeout_s:g} s")
+        future = client.set_parameters([Parameter(name, Parameter.Type.DOUBLE, float(value))])
         executor.spin_until_future_complete(future, timeout_sec=timeout_s)
         result = future.result()
         if result is None:
@@ -211,7 +209,6 @@ def _set_parameter(node, target: str, name: str, value: float, timeout_s: float 
     finally:
         executor.remove_node(node)
         executor.shutdown()
-        node.destroy_client(client)
 
 
 _REFUSED = re.compile(r"scheduled start refused: (.*)")
