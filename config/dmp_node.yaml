@@ -11,6 +11,10 @@
     rate_hz: 500.0                # control loop (Hz), on /clock under use_sim_time
     setpoint_hold_s: 0.01         # output lwr: time_from_start, how long the driver may follow
                                   # a setpoint's state when the next one is late (s)
+    preview_s: 0.2                # output lwr / joint_trajectory_controller: the setpoint's
+                                  # preview, where the arm goes next if no new hand came (s;
+                                  # 0 = none): a driver whose next setpoint is late follows it
+    preview_step_s: 0.05          # between the preview's points (s)
     base_frame: lwr_base
     goal_timeout_s: 0.5           # hand silent longer (s): decelerate and hold
     joint_state_timeout_s: 0.2    # joint_states older (s): no motion

@@ -68,9 +68,9 @@ def reach(a=HAND, b=(0.55, -0.05, -0.25), start_s=0.1, duration_s=0.8):
 class World:
     """The controller between a simulated hand and a perfect robot, on a float clock."""
 
-    def __init__(self, dmp, kinematics, hand=None, **config) -> None:
+    def __init__(self, dmp, kinematics, hand=None, limits=None, **config) -> None:
         config.setdefault("auto_start", False)
-        self.c = HandoverController(dmp, kinematics, ControllerConfig(**config))
+        self.c = HandoverController(dmp, kinematics, ControllerConfig(**config), limits)
         self.k = kinematics
         self.hand = hand if hand is not None else still()
         self.q = kinematics.ready_posture()
@@ -492,3 +492,96 @@ def test_the_envelope_keeps_every_limit_on_the_stamps_of_irregular_periods(kinem
             self.stamp, self.positions = stamp, positions
 
     _within_limits(kinematics, [_Setpoint(s, q) for s, q in zip(stamps, setpoints, strict=True)])
+
+
+# ---------------------------------------------------------------------------------- preview
+def _preview_run(dmp, kinematics, hand, limits=None):
+    w = World(dmp, kinematics, hand=hand, limits=limits, preview_s=0.2, preview_step_s=0.05)
+    w.advance(0.05)
+    assert w.start()[0]
+    w.run(1.5)
+    return w
+
+
+def test_the_preview_is_where_the_controller_sends_the_arm_if_no_new_hand_comes(dmp,
+                                                                               kinematics):
+    """With the hand still (every new sample says what the preview assumed), each setpoint's
+    preview points are the setpoints the controller sends at those times: their tool within
+    0.1 mm (the preview's IK takes two iterations over a 50 ms step, whose residual is the
+    square of one's, about 1e-5 m, where the loop takes one per 2 ms). The points lie every
+    50 ms of the motion's time, in (stamp, stamp + 0.225 s], and respect the envelope's joint
+    range and speed limit from one point to the next. There are preview_s / preview_step_s of
+    them when computed (the first half a step to a step and a half ahead), fewer as the ticks
+    until the next refresh (30 ms) pass them."""
+    w = _preview_run(dmp, kinematics, still())
+    stamps = np.array([s.stamp for s in w.setpoints])
+    tool = np.array([s.position for s in w.setpoints])
+    limits = w.c.envelope.limits
+    compared = 0
+    for s in w.setpoints[:-100]:  # each preview ends before the run does
+        assert 3 <= len(s.preview_stamps) <= 4
+        ahead = s.preview_stamps - s.stamp
+        assert np.all(ahead > 0.0) and np.all(ahead <= 0.2 + 0.025 + 1e-9)
+        on_grid = (s.preview_stamps - w.c.motion.start_s) / 0.05
+        np.testing.assert_allclose(on_grid, np.round(on_grid), atol=1e-6)
+        # speeds from point to point, and from the setpoint to a first point at least half a
+        # step ahead (nearer ones are reused from a preview computed from an older setpoint)
+        fresh = ahead[0] >= 0.025 - 1e-9
+        q = np.vstack([s.positions, s.preview_positions]) if fresh else s.preview_positions
+        times = np.concatenate([[s.stamp], s.preview_stamps]) if fresh else s.preview_stamps
+        speed = np.abs(np.diff(q, axis=0)) / np.diff(times)[:, None]
+        assert np.all(speed <= limits.velocity * (1 + 1e-9))
+        assert np.all(s.preview_positions >= limits.lower + limits.joint_margin - 1e-12)
+        assert np.all(s.preview_positions <= limits.upper - limits.joint_margin + 1e-12)
+        for t, qp in zip(s.preview_stamps, s.preview_positions, strict=True):
+            j = int(np.argmin(np.abs(stamps - t)))
+            assert abs(stamps[j] - t) < 1e-9
+            assert np.linalg.norm(kinematics.forward(qp)[:3, 3] - tool[j]) <= 1e-4
+            compared += 1
+    assert compared > 2000 and w.c.preview_cuts == 0
+
+
+def test_a_preview_stops_where_a_limit_would_be_crossed(dmp, kinematics):
+    """A joint range that the motion runs into (A2's upper limit 0.05 rad inside the largest
+    A2 of the free run): previews are cut before the point that would leave the range less
+    the envelope's margin, so none goes where the envelope would not send the arm."""
+    free = _preview_run(dmp, kinematics, still())
+    reach_a2 = max(float(s.positions[1]) for s in free.setpoints)
+    upper = kinematics.upper.copy()
+    upper[1] = reach_a2 - 0.05
+    limits = SafetyLimits.from_kinematics(kinematics, upper=upper)
+    w = _preview_run(dmp, kinematics, still(), limits)
+    assert w.c.preview_cuts > 0
+    previews = [s.preview_positions for s in w.setpoints if len(s.preview_positions)]
+    assert previews
+    for positions in previews:
+        assert np.all(positions[:, 1] <= upper[1] - limits.joint_margin + 1e-12)
+
+
+def test_no_preview_while_braking_or_when_it_is_off(dmp, kinematics):
+    """The preview is the motion's: none while the envelope brakes (the hand went silent), none
+    with preview_s 0 (the default of the library's controller)."""
+    w = World(dmp, kinematics, preview_s=0.2)
+    w.advance(0.05)
+    assert w.start()[0]
+    w.run(0.3)
+    assert len(w.setpoints[-1].preview_stamps) > 0
+    w.hand_on = False
+    w.run(0.8)  # goal_timeout_s 0.5: holding
+    assert w.c.state is State.HOLDING
+    assert len(w.setpoints[-1].preview_stamps) == 0
+    off = World(dmp, kinematics)
+    off.advance(0.05)
+    assert off.start()[0]
+    off.run(0.3)
+    assert all(len(s.preview_stamps) == 0 for s in off.setpoints)
+
+
+@pytest.mark.parametrize("changes, word", [
+    ({"preview_s": -0.1}, "preview_s"),
+    ({"preview_s": 10.0}, "preview_s"),
+    ({"preview_step_s": 0.0}, "preview_step_s"),
+])  # fmt: skip
+def test_bad_preview_settings_are_refused_by_name(changes, word):
+    with pytest.raises(ValueError, match=word):
+        ControllerConfig(**changes)

@@ -519,6 +519,16 @@ OUTPUT_CASES = {
 }
 
 
+def test_without_a_preview_each_setpoint_is_one_point(make_rig):
+    rig = make_rig(auto_start=False, preview_s=0.0)
+    received = []
+    rig.peer.create_subscription(JointTrajectory, rig.node.command_topic, received.append, 1000)
+    rig.step(START_HAND, n=5)
+    assert rig.call(rig.start_client).success
+    rig.step(START_HAND, n=100)
+    assert len(received) > 50 and all(len(m.points) == 1 for m in received)
+
+
 @pytest.mark.parametrize("case", sorted(OUTPUT_CASES))
 def test_each_output_drives_its_controller_to_the_hand(make_rig, case):
     """dmp_node drives the mock LWR and each ros2_control mock to the hand: every command
@@ -552,6 +562,17 @@ def test_each_output_drives_its_controller_to_the_hand(make_rig, case):
         # when the point is to be reached
         hold = received[-1].points[0].time_from_start
         assert hold.sec == 0 and hold.nanosec == (10_000_000 if case == "lwr" else PERIOD_NS)
+        # during the motion the setpoint's preview follows it: positions only, later, within
+        # the joint range (the controller checks it: test_controller.py)
+        previews = [m for m in received if len(m.points) > 1]
+        assert len(previews) > 100
+        for m in previews:
+            times = [p.time_from_start.sec * 1e9 + p.time_from_start.nanosec for p in m.points]
+            assert np.all(np.diff(times) > 0)
+            assert times[-1] <= 0.25e9
+            assert all(len(p.velocities) == 0 for p in m.points[1:])
+            q = np.array([p.positions for p in m.points[1:]])
+            assert np.all(q >= rig.k.lower) and np.all(q <= rig.k.upper)
     q = rig.arm.dynamics.q
     tool = rig.node.kinematics.forward(q)[:3, 3]
     assert np.linalg.norm(tool - rig.node.controller.goal) <= REACHED_DISTANCE_M

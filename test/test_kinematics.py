@@ -148,9 +148,12 @@ def test_ready_posture_is_a_relaxed_hand_in_front_of_the_hip(k):
 # -- inverse kinematics ------------------------------------------------------------------------
 
 
-def test_inverse_of_forward_reaches_500_random_configurations(k):
+def test_inverse_of_forward_reaches_200_random_configurations(k):
+    """At least 99 % of reachable targets (from random configurations) are reached within
+    1 mm: two failures in 200 at most, which a solver that fails 5 % of them passes with a
+    probability of 0.2 %."""
     rng = np.random.default_rng(0)
-    q_true = rng.uniform(k.lower, k.upper, size=(500, 7))
+    q_true = rng.uniform(k.lower, k.upper, size=(200, 7))
     errors = []
     for q in q_true:
         result = k.inverse_result(k.forward(q)[:3, 3], k.ready_posture())

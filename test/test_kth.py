@@ -190,10 +190,19 @@ def test_goal_offset_shifts_where_the_dmp_ends(real):
 
 
 def test_pair_evaluation_on_the_bundled_real_bags(real, tmp_path):
+    """Both designs and every variant on two recordings of each bundled pair (within pair
+    needs two of a pair, across pairs two pairs: the rest of the bundle adds rows, not cases)."""
     from dmp_handover.experiment.pairs import run_pair_evaluation
 
     demo, others = real
-    ev = run_pair_evaluation([demo, *others], tmp_path, progress=False)
+    chosen, per_pair = [], {}
+    for path in [demo, *others]:
+        pair = load_recording(path, skeleton=False).info["pair"]
+        if per_pair.get(pair, 0) < 2:
+            per_pair[pair] = per_pair.get(pair, 0) + 1
+            chosen.append(path)
+    assert len(per_pair) >= 2 and set(per_pair.values()) == {2}
+    ev = run_pair_evaluation(chosen, tmp_path, progress=False)
     data = json.loads(ev.metrics_file.read_text())
     rows = data["results"]
     assert {r["design"] for r in rows} == {"within pair", "across pairs"}

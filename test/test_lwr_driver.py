@@ -237,6 +237,53 @@ def test_tracks_a_ramp_with_velocity_feedforward(rig):
     assert np.all(errors[steady] <= 1e-9)
 
 
+def _streamed_ramp(r, q0, rate, seconds, preview_s=0.0):
+    """Stream the ramp q0 + rate t as dmp_node does (a state each 2 ms cycle, held 10 ms) for
+    ``seconds``; the last message also carries the ramp's next ``preview_s`` every 50 ms as a
+    preview (positions only). Returns the last message's stamp (ns)."""
+    start_ns = r.now_ns
+    for _ in range(round(seconds / 0.002)):
+        t = (r.now_ns - start_ns) * 1e-9
+        msg = _trajectory([q0 + rate * t], times_s=[0.01], velocities=rate, stamp_ns=r.now_ns)
+        last = r.now_ns
+        if r.now_ns + _ns(0.002) - start_ns >= _ns(seconds):
+            for ahead in np.arange(1, round(preview_s / 0.05) + 1) * 0.05:
+                point = JointTrajectoryPoint(positions=[float(v) for v in q0 + rate * (t + ahead)])
+                point.time_from_start = Duration(sec=0, nanosec=round(ahead * 1e9))
+                msg.points.append(point)
+        r.send(msg)
+        r.set_clock(r.now_ns + _ns(0.002))
+    return last, start_ns
+
+
+def test_a_stream_that_stops_goes_on_through_its_last_preview_and_holds_its_end(rig):
+    """A ramp streamed as setpoints (the arm tracks it exactly with the velocity fed forward),
+    then silence: with a 0.2 s preview on the last message the arm goes on along the ramp for
+    the preview's 0.2 s (no lag: the preview's slope is the ramp's, within 1e-6 rad) and stops
+    at its last point; without one it stops within the hold, 10 ms of the ramp past the last
+    setpoint plus what braking at the acceleration limit adds (v^2 / 2a)."""
+    q0 = KIN.ready_posture()
+    rate = np.array([0.0, 0.2, 0.0, -0.15, 0.0, 0.1, 0.0])  # rad/s
+    ends = {}
+    for preview_s in (0.2, 0.0):
+        r = rig(cycle_period=0.002)
+        last_ns, start_ns = _streamed_ramp(r, q0, rate, 0.6, preview_s)
+        states = r.advance(0.6, 0.002)
+        t = np.array([(_stamp(s) - start_ns) * 1e-9 for s in states])
+        q = np.array([_q(s) for s in states])
+        last_s = (last_ns - start_ns) * 1e-9
+        if preview_s:
+            along = t <= last_s + preview_s
+            ramp = q0 + np.outer(t[along], rate)
+            assert np.max(np.abs(q[along] - ramp)) <= 1e-6
+        ends[preview_s] = q[-1]
+        a = r.driver.dynamics.acceleration_limit
+        stop_bound = q0 + rate * (last_s + 0.01) + np.sign(rate) * rate**2 / (2 * a)
+        if not preview_s:
+            assert np.all(np.abs(q[-1] - q0) <= np.abs(stop_bound - q0) + 1e-9)
+    np.testing.assert_allclose(ends[0.2], q0 + rate * (last_s + 0.2), atol=1e-6)
+
+
 def test_position_only_tracking_lags_a_ramp_by_two_zeta_v_over_omega(rig):
     r = rig(velocity_feedforward=False, damping_ratio=0.8)
     q0 = KIN.ready_posture()

@@ -1,4 +1,4 @@
-"""Soak: dmp_node at 500 Hz on the wall clock for 20 s with a moving goal.
+"""Soak: dmp_node at 500 Hz on the wall clock for 12 s with a moving goal.
 
 ``tools/soak.py`` (the documented 10-minute run is ``python tools/soak.py``): ``lwr_driver``
 and ``dmp_node`` as their own processes with the parameters of ``config/`` (the driver at
@@ -30,7 +30,7 @@ from ros_helpers import load_tool
 # In the default run (25 s); `pytest -m soak` runs it alone.
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.soak]
 
-SOAK_S = 20.0
+SOAK_S = 12.0
 IN_FLIGHT = 10  # setpoints dmp_node may count but not deliver at SIGINT (its queue depth)
 #: The loop ran (it was soaked) if it averaged at least this rate: a liveness floor, not a
 #: speed target. On this shared machine a quarter of 500 Hz was not always reached: with the

@@ -133,3 +133,29 @@ def test_demonstration_arrival():
     t = np.linspace(0.0, 1.0, 101)
     y = np.column_stack([t, 0 * t, 0 * t])
     assert demonstration_arrival(t, y, 0.02) == pytest.approx(0.98, abs=0.011)
+
+
+@pytest.mark.parametrize("tau_scale", [1.0, 1.5])
+def test_ahead_is_what_the_steps_would_give_and_leaves_the_integrator_where_it_was(tau_scale):
+    """DMPIntegrator.ahead (the controller's preview): the positions after that many steps with
+    the goal held are those of as many step() calls, to the bit (the same kernel on the same
+    floats), at the demonstration's tau and a coupled one, past the step table too; the
+    integrator itself has not moved."""
+    dmp = demo_dmp()
+    dmp.step_table(0.002)
+    a, b = dmp.start(), dmp.start()
+    for integrator in (a, b):
+        if tau_scale != 1.0:
+            integrator.set_tau(tau_scale * dmp.tau)
+        for k in range(200):
+            integrator.step(0.002, moving_goal(k), np.full(3, 0.05))
+    velocity = np.full(3, 0.05)
+    counts = [1, 25, 50, 400, 1500]  # 1500 steps: 3 s, past the table (TABLE_HORIZON_TAU tau)
+    ahead = a.ahead(0.002, counts, GOAL, velocity)
+    assert np.array_equal(a.position, b.position) and a.time == b.time  # not moved
+    stepped = []
+    for n in range(1, counts[-1] + 1):
+        x = b.step(0.002, GOAL, velocity)
+        if n in counts:
+            stepped.append(x)
+    np.testing.assert_array_equal(ahead, np.array(stepped))

@@ -57,7 +57,8 @@ MEANINGS = {
     "body_tracking_data": "Azure Kinect skeleton, `depth_camera_link`",
     "human/hand": "the partner's hand, `lwr_base` (the DMP goal)",
     "joint_states": "measured joint positions (rad)",
-    "lwr/joint_trajectory": "joint setpoints (rad, rad/s; dmp_node sends one point per cycle)",
+    "lwr/joint_trajectory": "joint setpoints (rad, rad/s; dmp_node sends one each cycle, "
+                            "during a motion with its preview)",
     "lwr/ee_pose": "measured tool pose, `lwr_base`",
     "dmp/cartesian_setpoint": "the DMP's Cartesian setpoint, `lwr_base`",
     "dmp/markers": "RViz: goal, planned path, path so far",

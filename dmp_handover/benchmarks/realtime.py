@@ -49,11 +49,20 @@ def bundled_recordings(root: Path | None = None) -> list[Path]:
 CLOCKS = ("system", "recording")
 
 
-def _run(bag: Path, start: str, mode: str, out: Path, clock: str = "system") -> dict[str, Any]:
+#: dmp_node's ``preview_s`` in the real-time runs: ``on`` = the node's default, ``off`` = 0 (the
+#: driver holds a late setpoint after ``setpoint_hold_s``).
+PREVIEWS = ("on", "off")
+
+
+def _run(bag: Path, start: str, mode: str, out: Path, clock: str = "system",
+         preview: str = "on") -> dict[str, Any]:  # fmt: skip
     from dmp_handover.orchestration import load_graph_config, run_demo
 
     config = load_graph_config(None)
     config["demo"]["realtime_clock"] = clock
+    if preview == "off":
+        node = config["nodes"]["dmp_node"]
+        node["parameters"] = {**(node.get("parameters") or {}), "preview_s": 0.0}
     result = run_demo(bag=bag, out_dir=out, config=config, start=start, mode=mode,
                       progress=False, figures=False, quiet=True)  # fmt: skip
     return result.metrics["results"][0]
@@ -68,10 +77,10 @@ def _difference(a: float | None, b: float | None) -> float | None:
     return abs(float(a) - float(b))
 
 
-def compare(bag: Path, start: str, workdir: Path,
-            clocks: Sequence[str] = ("system",)) -> list[dict[str, Any]]:  # fmt: skip
+def compare(bag: Path, start: str, workdir: Path, clocks: Sequence[str] = ("system",),
+            previews: Sequence[str] = ("on",)) -> list[dict[str, Any]]:  # fmt: skip
     """Run the deterministic demo on ``bag`` with ``start``, then the real-time demo on each of
-    ``clocks``; one row per clock.
+    ``clocks`` with each of ``previews``; one row per clock and preview.
 
     A run that fails (a node that could not start, a refused ``dmp/start``) is a row with its
     ``error`` and no agreement, not an exception: the table goes on.
@@ -82,16 +91,18 @@ def compare(bag: Path, start: str, workdir: Path,
     try:
         det = _run(Path(bag), start, "deterministic", workdir / f"{name}_det")
     except (InputError, RecordingError, RuntimeError) as exc:  # e.g. a receiver never moving
-        return [{"bag": str(bag), "start": start, "clock": clock, "deterministic": None,
-                 "realtime": None, "error": " ".join(str(exc).split()), "agrees": False}
-                for clock in clocks]  # fmt: skip
+        return [{"bag": str(bag), "start": start, "clock": clock, "preview": preview,
+                 "deterministic": None, "realtime": None, "error": " ".join(str(exc).split()),
+                 "agrees": False}
+                for clock in clocks for preview in previews]  # fmt: skip
     rows = []
-    for clock in clocks:
+    for clock, preview in [(c, p) for c in clocks for p in previews]:
         row: dict[str, Any] = {"bag": str(bag), "start": start, "clock": clock,
-                               "deterministic": det}  # fmt: skip
+                               "preview": preview, "deterministic": det}  # fmt: skip
         rows.append(row)
         try:
-            rt = _run(Path(bag), start, "realtime", workdir / f"{name}_{clock}_rt", clock)
+            rt = _run(Path(bag), start, "realtime", workdir / f"{name}_{clock}_{preview}_rt",
+                      clock, preview)  # fmt: skip
         except RuntimeError as exc:
             row.update(realtime=None, error=" ".join(str(exc).split()), agrees=False)
             continue
@@ -115,15 +126,19 @@ def run_comparison(
     workdir: Path | None = None,
     progress: bool = True,
     clocks: Sequence[str] = ("system",),
+    previews: Sequence[str] = ("on",),
 ) -> dict[str, Any]:
-    """:func:`compare` over ``bags`` (default: :func:`bundled_recordings`), ``starts`` and
-    ``clocks`` (the real-time runs of one recording and start side by side)."""
+    """:func:`compare` over ``bags`` (default: :func:`bundled_recordings`), ``starts``,
+    ``clocks`` and ``previews`` (the real-time runs of one recording and start side by side)."""
     for start in starts:
         if start not in START_MODES:
             raise ValueError(f"start: expected one of {', '.join(START_MODES)}, got {start!r}")
     for clock in clocks:
         if clock not in CLOCKS:
             raise ValueError(f"clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
+    for preview in previews:
+        if preview not in PREVIEWS:
+            raise ValueError(f"preview: expected one of {', '.join(PREVIEWS)}, got {preview!r}")
     bags = list(bags) if bags is not None else bundled_recordings()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     load_before = os.getloadavg()[0]
@@ -137,7 +152,7 @@ def run_comparison(
 
             jobs = tqdm(jobs, desc="real time vs deterministic", unit="run")
         for bag, start in jobs:
-            rows.extend(compare(Path(bag), start, base, clocks))
+            rows.extend(compare(Path(bag), start, base, clocks, previews))
     return {"rows": rows, "load_before": load_before, "load_after": os.getloadavg()[0],
             "cpus": os.cpu_count(), "wall_s": time.perf_counter() - started}  # fmt: skip
 
@@ -159,13 +174,14 @@ def format_table(report: dict[str, Any]) -> str:
         f"cm, time to goal {TIME_TO_GOAL_TOLERANCE_S * 1e3:g} ms, start "
         f"{START_TOLERANCE_S * 1e3:g} ms.",
         "",
-        "| recording | start | rt clock | final error det / rt (cm) | time to goal det / rt (s) "
-        "| start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| recording | start | rt clock | preview | final error det / rt (cm) | time to goal det "
+        "/ rt (s) | start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in report["rows"]:
         det, rt = row["deterministic"], row["realtime"]
-        name = f"{Path(row['bag']).name} | {row['start']} | {row.get('clock', 'system')}"
+        name = (f"{Path(row['bag']).name} | {row['start']} | {row.get('clock', 'system')} | "
+                f"{row.get('preview', 'on')}")
         if det is None:
             lines.append(f"| {name} | - | - | - | - | - | "
                          f"no: {row['error'][:80]} |")  # fmt: skip

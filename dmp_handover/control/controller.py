@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -125,6 +125,31 @@ IRREGULAR_HOLD_S = 0.5
 #: most (0.2 s at 500 Hz; a longer gap is caught up in longer steps).
 GAP_PERIODS = 5.0
 MAX_GAP_STEPS = 100
+#: The preview (``preview_s``) is recomputed at most this often (s): about a camera frame (a
+#: Kinect-like one at 30 Hz), as often as its goal changes. In between, its points still ahead
+#: of the tick go out again: 30 ms old, they differ from fresh ones by the DMP's response to
+#: the hand's motion since (the goal being held either way). A refresh (about 100 DMP grid
+#: steps and one IK iteration per point) costs about three ticks' work: a fifth more per tick
+#: at 500 Hz (``python tools/bench_stalls.py`` prints it).
+PREVIEW_REFRESH_S = 0.03
+#: Most points a preview has (``preview_s / preview_step_s``).
+MAX_PREVIEW_POINTS = 50
+#: A preview segment whose change of velocity would exceed the acceleration limit is given
+#: more time, up to this many times what the speeds alone need (in PREVIEW_STRETCHES equal
+#: ratios); past that the preview ends there.
+PREVIEW_MAX_STRETCH = 4.0
+PREVIEW_STRETCHES = 8
+#: A preview segment lasts at least this fraction of a preview step (after a stretched one the
+#: DMP's next point may be due at once).
+PREVIEW_MIN_SEGMENT = 0.25
+#: A segment at a speed limit gets this factor more time: its times go out rounded to the
+#: nanosecond (``time_from_start``), which must not put it over the limit.
+PREVIEW_TIME_SLACK = 1.0 + 1e-6
+#: IK iterations per preview point: its points are a preview step apart (50 ms, centimetres of
+#: the tool). One from the last point leaves millimetres (the residual grows with the step's
+#: square); from the last point moved on by the path's slope (the seed of _compute_preview)
+#: it leaves the curvature's, under 0.1 mm, as two iterations do at twice the cost.
+PREVIEW_IK_ITERATIONS = 1
 #: Reached: the setpoint within this distance of the goal (m). A hand closing on an object
 #: takes it from within about a finger's width; 1 cm is also ten times the IK's tolerance.
 REACHED_DISTANCE_M = 0.01
@@ -160,6 +185,12 @@ class Event:
     key: str | None = None
 
 
+_NO_PREVIEW_STAMPS = np.zeros(0)
+_NO_PREVIEW_STAMPS.flags.writeable = False
+_NO_PREVIEW_POSITIONS = np.zeros((0, 7))
+_NO_PREVIEW_POSITIONS.flags.writeable = False
+
+
 @dataclass(frozen=True, eq=False)
 class Setpoint:
     """What the driver gets each tick: the state the arm should be in at ``stamp``.
@@ -179,6 +210,16 @@ class Setpoint:
         Its velocity, m/s (zero while holding).
     orientation : tuple of 4 floats
         The handover orientation of the tool (x, y, z, w) chosen at the start.
+    preview_stamps : ndarray, shape (K,)
+        Times after ``stamp`` (s, node clock, increasing) of the preview: the joint positions
+        this controller would send then if no new hand came (``preview_s``; K = 0 without).
+        Every ``preview_step_s`` of the motion's time, ``preview_s / preview_step_s`` of them
+        when computed (the first half a step to a step and a half ahead; recomputed every
+        :data:`PREVIEW_REFRESH_S`, in between the points still ahead).
+    preview_positions : ndarray, shape (K, 7)
+        The preview's joint positions, rad: within the envelope's joint range, speed,
+        acceleration, tool speed and workspace (checked point by point from the setpoint,
+        cut at the first that is not).
     """
 
     stamp: float
@@ -189,6 +230,8 @@ class Setpoint:
     position: np.ndarray
     velocity: np.ndarray
     orientation: tuple[float, float, float, float]
+    preview_stamps: np.ndarray = field(default_factory=lambda: _NO_PREVIEW_STAMPS)
+    preview_positions: np.ndarray = field(default_factory=lambda: _NO_PREVIEW_POSITIONS)
 
 
 @dataclass(frozen=True)
@@ -203,6 +246,11 @@ class ControllerConfig:
     ``coupled``: tau adapted to the partner's predicted arrival and, with ``auto_start``, the
     start too), :mod:`dmp_handover.control.goal_model`: None (or empty) takes the DMP file's
     (``metadata["goal_model"]``, ``metadata["timing"]``), the paper's when absent.
+
+    ``preview_s`` (s, 0: none) and ``preview_step_s``: each setpoint of a motion also carries
+    the joint positions the controller would send over the next ``preview_s`` if no new hand
+    came, every ``preview_step_s`` (:attr:`Setpoint.preview_stamps`), so that a driver whose
+    next setpoint is late follows the motion instead of stopping.
     """
 
     rate_hz: float = 500.0
@@ -216,6 +264,8 @@ class ControllerConfig:
     exchange_offset: tuple[float, float, float] | None = None
     goal_model: str | None = None
     timing: str | None = None
+    preview_s: float = 0.0
+    preview_step_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in (GOAL_MODEL_KEY, TIMING_KEY):
@@ -232,6 +282,14 @@ class ControllerConfig:
             value = float(getattr(self, name))
             if not (value > 0.0 and math.isfinite(value)):
                 raise ValueError(f"{name}: expected a positive number, got {value!r}")
+        preview, step = float(self.preview_s), float(self.preview_step_s)
+        if not (step > 0.0 and math.isfinite(step)):
+            raise ValueError(f"preview_step_s: expected a positive number, got {step!r}")
+        if not (0.0 <= preview <= MAX_PREVIEW_POINTS * step):
+            raise ValueError(
+                f"preview_s: expected 0 (none) to {MAX_PREVIEW_POINTS} times preview_step_s "
+                f"({MAX_PREVIEW_POINTS * step:g} s), got {preview!r}"
+            )
         if self.exchange_offset is not None:
             offset = check_offset(self.exchange_offset)
             object.__setattr__(self, "exchange_offset", tuple(float(v) for v in offset))
@@ -334,6 +392,19 @@ class HandoverController:
         self._setpoint_x = np.zeros(3)
         self._setpoint_v = np.zeros(3)
         self._time_from_start = 0.0
+        # the preview (config.preview_s): on a grid of preview_step_s since the motion's start,
+        # a whole number of the DMP's grid steps
+        self._preview_step_s = self._grid_s * max(
+            1, round(float(self.config.preview_step_s) / self._grid_s))
+        self._preview_count = round(float(self.config.preview_s) / self._preview_step_s)
+        self._preview_stamps = _NO_PREVIEW_STAMPS
+        self._preview_positions = _NO_PREVIEW_POSITIONS
+        self._preview_refreshed_s = -math.inf
+        limits = self._envelope.limits
+        self._preview_lower = (limits.lower + limits.joint_margin).tolist()
+        self._preview_upper = (limits.upper - limits.joint_margin).tolist()
+        self._preview_tool_speed = limits.max_tool_speed * (1.0 - limits.tool_speed_margin)
+        self.preview_cuts = 0  # previews cut short by a limit
 
     # ------------------------------------------------------------------ properties
     @property
@@ -770,11 +841,16 @@ class HandoverController:
             self._setpoint_x, self._setpoint_v, self._time_from_start = x, v, elapsed
             if self._state is State.RUNNING:
                 self._check_reached(elapsed)
+            if self._preview_count and envelope.status == EnvelopeStatus.TRACKING:
+                preview_stamps, preview_positions = self._preview(now, x, q)
+            else:
+                preview_stamps, preview_positions = self._no_preview()
         elif not joints_fresh and envelope.status == EnvelopeStatus.HOLDING:
             self._hold_phase = HoldPhase.PAUSED  # robot unknown: the driver holds the setpoint
             return None
         else:
             q = envelope.stop(dt)
+            preview_stamps, preview_positions = self._no_preview()
             self._setpoint_v = np.zeros(3)
             if self._motion is not None:
                 self._time_from_start = now - self._motion.start_s
@@ -791,7 +867,113 @@ class HandoverController:
             position=np.asarray(self._setpoint_x, dtype=float),
             velocity=np.asarray(self._setpoint_v, dtype=float),
             orientation=self._quaternion,
+            preview_stamps=preview_stamps,
+            preview_positions=preview_positions,
         )
+
+    def _no_preview(self) -> tuple[np.ndarray, np.ndarray]:
+        self._preview_stamps = _NO_PREVIEW_STAMPS
+        self._preview_positions = _NO_PREVIEW_POSITIONS
+        self._preview_refreshed_s = -math.inf
+        return self._preview_stamps, self._preview_positions
+
+    def _preview(self, now: float, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The preview's points after ``now``: recomputed from the setpoint ``(x, q)`` every
+        :data:`PREVIEW_REFRESH_S`, in between the last one's points still ahead."""
+        if now - self._preview_refreshed_s >= PREVIEW_REFRESH_S:
+            self._preview_stamps, self._preview_positions = self._compute_preview(now, x, q)
+            self._preview_refreshed_s = now
+        stamps = self._preview_stamps
+        first = int(np.searchsorted(stamps, now, side="right"))
+        if first == 0:
+            return stamps, self._preview_positions
+        return stamps[first:], self._preview_positions[first:]
+
+    def _compute_preview(
+        self, now: float, x: np.ndarray, q: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The DMP ahead of ``now`` with the latest goal held (:meth:`ClockedMotion.preview`),
+        through the IK chained from the loop's own last solution, as the arm would follow it
+        from the setpoint ``(x, q)`` and its velocity within the envelope's limits.
+
+        Each point is the IK of the DMP's point (the loop's step bound at the nominal rate),
+        reached no earlier than the DMP's time and no sooner than the joint speed, the tool
+        speed and the joint acceleration (the change of velocity from one segment to the next)
+        allow: where the envelope holds the arm behind the DMP at a limit, the preview follows
+        the same path as fast as the limits let it. It ends before a point outside the joint
+        range less the margin or the workspace, a segment through the keep-out zone, a change
+        of velocity that no time of up to :data:`PREVIEW_MAX_STRETCH` times the segment's keeps
+        within the acceleration limit, or ``preview_s`` (and half a step) ahead.
+        """
+        motion, step = self._motion, self._preview_step_s
+        elapsed_now = now - motion.start_s
+        # the first point at least half a step ahead: a shorter first segment would turn the
+        # IK's residual into the velocity the checks judge
+        first = math.floor(elapsed_now / step + 0.5) + 1
+        elapsed = (first + np.arange(self._preview_count)) * step
+        cartesian = motion.preview(elapsed)
+        solve, task, forward = self._kinematics.solve, self._orientation_task, \
+            self._kinematics.forward
+        vmax = self._envelope.limits.velocity.tolist()
+        amax = self._envelope.limits.acceleration.tolist()
+        lower, upper = self._preview_lower, self._preview_upper
+        workspace = self._envelope.goal_workspace
+        tool_speed = self._preview_tool_speed
+        limit = self._velocity_limit
+        horizon = now + self.config.preview_s + 0.5 * step
+        t_prev, x_prev = now, x.tolist()
+        # the IK's seed: the loop's solution moved on by its slope (the setpoint's velocity over
+        # the first segment, then the last segment's change): one iteration from there leaves
+        # the residual of the path's curvature, not of the whole step
+        q_last, slope = self._q_ik, self._envelope.state.dq
+        q_before = q.tolist()
+        v_prev = list(self._envelope.state.dq)
+        dt_prev = 0.0  # the setpoint's velocity is instantaneous: half a segment to its mean
+        t_dmp_prev = now
+        stamps, positions = [], []
+        for e, x_k in zip(elapsed.tolist(), cartesian, strict=True):
+            t_dmp = motion.start_s + e
+            span_dmp = t_dmp - t_dmp_prev
+            seed = np.clip(q_last + np.asarray(slope) * span_dmp, self._kinematics.lower,
+                           self._kinematics.upper)  # fmt: skip
+            ik = solve(x_k, seed, max_joint_step=limit * span_dmp,
+                       iterations=PREVIEW_IK_ITERATIONS, **task)  # fmt: skip
+            slope = (ik.q - q_last) / span_dmp
+            q_last, t_dmp_prev = ik.q, t_dmp
+            q_k = ik.q.tolist()
+            tool_k = forward(ik.q)[:3, 3].tolist()
+            if not (
+                all(lo <= value <= hi for value, lo, hi in zip(q_k, lower, upper, strict=True))
+                and workspace.distance_outside(tool_k) == 0.0
+                and workspace.segment_clear(x_prev, tool_k)
+            ):
+                self.preview_cuts += 1
+                break
+            steps = [b - a for a, b in zip(q_before, q_k, strict=True)]
+            # no sooner than the DMP's time, the joint speeds and the tool speed allow
+            dt = max(t_dmp - t_prev, PREVIEW_MIN_SEGMENT * step,
+                     PREVIEW_TIME_SLACK * max(abs(d) / m for d, m in zip(steps, vmax,
+                                                                         strict=True)),
+                     PREVIEW_TIME_SLACK * math.dist(x_prev, tool_k) / tool_speed)  # fmt: skip
+            for _ in range(PREVIEW_STRETCHES):
+                span = 0.5 * (dt_prev + dt)
+                if all(abs(d / dt - v) <= m * span * (1.0 + 1e-9)
+                       for d, v, m in zip(steps, v_prev, amax, strict=True)):  # fmt: skip
+                    break
+                dt *= PREVIEW_MAX_STRETCH ** (1.0 / PREVIEW_STRETCHES)
+            else:
+                self.preview_cuts += 1
+                break
+            t_k = t_prev + dt
+            if t_k > horizon:
+                break
+            stamps.append(t_k)
+            positions.append(ik.q)
+            v_prev = [d / dt for d in steps]
+            t_prev, x_prev, q_before, dt_prev = t_k, tool_k, q_k, dt
+        if not stamps:
+            return _NO_PREVIEW_STAMPS, _NO_PREVIEW_POSITIONS
+        return np.array(stamps), np.array(positions)
 
     def _start_as_scheduled(self, now: float) -> None:
         at = self._scheduled_start_s

@@ -255,6 +255,28 @@ class ClockedMotion:
                              for p, u, q, w in zip(a, b, c, d, strict=True)])  # fmt: skip
         return position, velocity, elapsed
 
+    def preview(self, elapsed_s: np.ndarray) -> np.ndarray:
+        """Positions (K, 3) m at the times since the start ``elapsed_s`` (K,), increasing, at
+        or after :attr:`grid_time`: what :meth:`sample` would give there if no goal came after
+        the latest one (the zero-order hold the steps apply; tau held as it is now).
+
+        A copy of the integrator steps on the grid from its current grid point, so the motion
+        itself is not advanced; a time between two grid points takes the later one's state
+        (at most one grid step, :data:`MAX_GRID_S`, ahead). Raises ValueError for a time
+        before :attr:`grid_time`.
+        """
+        times = np.asarray(elapsed_s, dtype=float).reshape(-1)
+        h = self.grid_s
+        latest = self._goals.latest()
+        if latest is None:
+            raise ValueError("preview: no goal received")
+        _, goal, velocity = latest
+        needed = [math.ceil(t / h - 1e-9) for t in times.tolist()]
+        if needed and needed[0] < self._k:
+            raise ValueError(f"preview: time {times[0]} s is before the grid time "
+                             f"{self._k * h} s")  # fmt: skip
+        return self._integrator.ahead(h, [n - self._k for n in needed], goal, velocity)
+
 
 class Coupling:
     """What couples a :class:`ClockedMotion`'s tau to the partner (``timing: coupled``).

@@ -26,6 +26,7 @@ reference at rtol 1e-12).
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Callable
@@ -478,6 +479,47 @@ class DMPIntegrator:
         self._goal = g
         self._last_dt = dt
         return np.array(xs)
+
+    def ahead(
+        self, dt: float, counts: list[int], goal: ArrayLike, goal_velocity: ArrayLike
+    ) -> Array:
+        """Positions (len(counts), d) after ``counts[i]`` (non-decreasing) more steps of
+        ``dt`` toward ``goal`` with ``goal_velocity`` held: what as many :meth:`step` calls
+        would give, without moving this integrator (a copy steps; a preview of the motion).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`step`.
+        """
+        twin = copy.copy(self)  # its state lists are replaced by each step, never mutated
+        g = _as_floats(goal, self._n_dims, "goal")
+        gd = _as_floats(goal_velocity, self._n_dims, "goal_velocity")
+        positions, done = [], 0
+        for count in counts:
+            while done < count:
+                if twin._ratio != 1.0:
+                    twin._step_scaled(dt, g, gd)
+                else:
+                    twin._step_floats(dt, g, gd)
+                done += 1
+            positions.append(twin._xs)
+        return np.array(positions, dtype=float).reshape(len(positions), self._n_dims)
+
+    def _step_floats(self, dt: float, g: list[float], gd: list[float]) -> None:
+        """:meth:`step` at the demonstration's tau on checked floats, with no result array."""
+        steps = self._steps
+        if dt == self._fixed_dt and steps < self._rows_end:
+            row = self._rows[steps - self._rows_start]
+        else:
+            row = self._row_for(dt)
+            steps = self._steps
+        xs, vs, total = self._kernel(row, self._xs, self._vs, g, gd, self._x0)
+        if total - total != 0.0:
+            raise ValueError(
+                f"step overflowed (goal {g}, goal_velocity {gd}): inputs too large for floats"
+            )
+        self._xs, self._vs, self._steps, self._goal, self._last_dt = xs, vs, steps + 1, g, dt
 
     def _step_scaled(
         self, dt: float, goal: ArrayLike, goal_velocity: ArrayLike | None

@@ -46,7 +46,9 @@ class JointCommand:
         \\quad \\ddot q_c = a_0
 
     and after :math:`T` it holds where that led, at rest: a stream that stops leaves no stale
-    velocity behind.
+    velocity behind, or, given a preview (:meth:`with_preview`: the positions the stream would
+    send next, at later times), goes on from there through the preview's points as a
+    trajectory, and holds the last one.
 
     Parameters
     ----------
@@ -68,6 +70,7 @@ class JointCommand:
         self._velocity = self._zero
         self._acceleration = self._zero
         self._hold_s = 0.0
+        self._then: JointCommand | None = None  # a setpoint's preview, after its hold
         if len(self.knots_ns) > 1:
             durations = np.diff(self.knots_ns).astype(float) * 1e-9
             self._slopes = np.diff(self.positions, axis=0) / durations[:, None]
@@ -90,6 +93,29 @@ class JointCommand:
                 command._acceleration = np.array(acceleration, dtype=float)
             command._hold_s = float(hold_s)
         return command
+
+    def with_preview(self, knots_ns: Sequence[int], positions: np.ndarray) -> JointCommand:
+        """This state setpoint, then, after its hold, a trajectory from where the hold led
+        through ``positions`` (K, n) at ``knots_ns`` (K,), increasing; knots not after the end
+        of the hold are dropped. Raises ValueError for a setpoint without a hold."""
+        if len(self.knots_ns) != 1 or self._hold_s == 0.0:
+            raise ValueError("with_preview: a preview follows a state setpoint with a hold")
+        knots = np.asarray(knots_ns, dtype=np.int64)
+        end_ns = self.start_ns + round(self._hold_s * 1e9)
+        after = knots > end_ns
+        if not np.any(after):
+            return self
+        hold_end = self.sample(end_ns)[0]
+        self._then = JointCommand(
+            np.concatenate(([end_ns], knots[after])),
+            np.vstack((hold_end, np.asarray(positions, dtype=float)[after])),
+        )
+        return self
+
+    @property
+    def preview(self) -> JointCommand | None:
+        """The trajectory followed after a setpoint's hold (:meth:`with_preview`), or None."""
+        return self._then
 
     @property
     def velocity(self) -> np.ndarray:
@@ -126,6 +152,8 @@ class JointCommand:
             tau = min(max(elapsed, 0.0), self._hold_s)
             half = 0.5 * tau * tau
             v0, a0 = self._velocities, self._accelerations
+            if elapsed > self._hold_s and self._then is not None:
+                return self._then.sample_values(t_ns)
             position = [p + tau * v + half * a for p, v, a in zip(rows[0], v0, a0, strict=True)]
             if elapsed > self._hold_s:
                 return position, zeros, zeros
@@ -159,6 +187,8 @@ class JointCommand:
             if self._hold_s == 0.0:
                 return self.positions[0], self._zero, self._zero
             elapsed = (t_ns - int(knots[0])) * 1e-9
+            if elapsed > self._hold_s and self._then is not None:
+                return self._then.sample(t_ns)
             tau = min(max(elapsed, 0.0), self._hold_s)
             v0, a0 = self._velocity, self._acceleration
             position = self.positions[0] + tau * v0 + (0.5 * tau * tau) * a0
@@ -176,6 +206,31 @@ class JointCommand:
             self._slopes[i],
             self._zero,
         )
+
+
+def stream_setpoint(
+    previous: JointCommand,
+    position: np.ndarray,
+    velocity: np.ndarray | None,
+    start_ns: int,
+    period_s: float,
+    cycle_s: float,
+    acceleration_limit: np.ndarray,
+) -> JointCommand:
+    """The command of a streamed setpoint, as the mock LWR takes it: a position, or with
+    ``velocity`` a state at ``start_ns`` followed for ``period_s`` (at least ``cycle_s``), its
+    acceleration the change of velocity from the ``previous`` setpoint of the stream (if it came
+    within four such periods), within ``acceleration_limit`` (n,)."""
+    if velocity is None:
+        return JointCommand.setpoint(position)
+    hold_s = max(period_s, cycle_s)
+    acceleration = None
+    gap_s = (start_ns - previous.start_ns) * 1e-9
+    if len(previous.knots_ns) == 1 and 0.0 < gap_s <= 4.0 * hold_s:
+        acceleration = np.clip(
+            (velocity - previous.velocity) / gap_s, -acceleration_limit, acceleration_limit
+        )
+    return JointCommand.setpoint(position, velocity, acceleration, start_ns, hold_s)
 
 
 def parse_joint_command(
@@ -206,7 +261,8 @@ def parse_joint_command(
     positions : numpy.ndarray
         (K, n) in ``joint_names`` order, rad.
     velocity : numpy.ndarray or None
-        (n,) the velocities of a single point, if it has them.
+        (n,) the velocities of the first point, if it has them and no other point does: a
+        single point, or a setpoint followed by its preview (positions only).
 
     Raises
     ------
@@ -236,6 +292,7 @@ def parse_joint_command(
     times = np.empty(len(points))
     positions = np.empty((len(points), n))
     velocity = None
+    later_velocities = False  # a point after the first has velocities: a plain trajectory
     for k, (point_positions, point_velocities, time_s) in enumerate(points):
         if len(point_positions) != n:
             raise InputError(f"points[{k}]: {len(point_positions)} positions for {n} joints")
@@ -260,15 +317,15 @@ def parse_joint_command(
                 speeds = [float(point_velocities[i]) for i in order]
             if not all(map(math.isfinite, speeds)):
                 raise InputError(f"points[{k}]: velocities must be finite")
-            if len(points) == 1:
-                velocity = np.array(speeds)
+            velocity = np.array(speeds) if k == 0 else None
+            later_velocities = later_velocities or k > 0
         if not (math.isfinite(time_s) and time_s >= 0.0):
             raise InputError(f"points[{k}]: time_from_start must be finite and >= 0")
         if k and time_s <= times[k - 1]:
             raise InputError(f"points[{k}]: time_from_start must increase from point to point")
         times[k] = time_s
         positions[k] = values
-    return times, positions, velocity
+    return times, positions, None if later_velocities else velocity
 
 
 class JointDynamics:

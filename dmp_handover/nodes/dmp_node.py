@@ -8,17 +8,22 @@ the controller, converts ``human/hand`` and ``joint_states`` into its observatio
 (``rate_hz`` on the node clock, so on ``/clock`` under ``use_sim_time``), publishes the
 setpoints it returns and the RViz markers, and logs its events (warnings throttled per kind).
 
-The published ``lwr/joint_trajectory`` has one point: the header stamp is the time the
-setpoint is meant for (the tick's time on the node clock), the point holds the joint
+The published ``lwr/joint_trajectory`` starts with the setpoint: the header stamp is the time
+the setpoint is meant for (the tick's time on the node clock), the first point holds the joint
 positions, velocities and accelerations of the envelope's trajectory at that time, and its
 ``time_from_start`` is ``setpoint_hold_s`` (10 ms; at least the period), for which a driver may
 follow that state until the next setpoint comes, as the mock ``lwr_driver`` does: a cycle that
-comes late (a loaded machine) then neither stops the arm nor makes it catch up.
+comes late (a loaded machine) then neither stops the arm nor makes it catch up. During a motion
+the points after it are the preview (``preview_s``, 0.2 s every ``preview_step_s``, 50 ms;
+positions only): where the node would send the arm next if no new hand came
+(:attr:`~dmp_handover.control.Setpoint.preview_stamps`), so that a driver whose next setpoint
+is later still than the hold goes on along the motion (``lwr_driver`` does) instead of holding.
 
 ``output`` chooses where the setpoints go: ``lwr`` (``lwr/joint_trajectory`` as above, for the
-mock LWR), ``joint_trajectory_controller`` (ros2_control: the same one-point
-``JointTrajectory`` on ``command_topic``; positions only unless the controller allows a last
-point that still moves, a zero stamp unless ``trajectory_stamp`` is ``setpoint``) or
+mock LWR), ``joint_trajectory_controller`` (ros2_control: the same ``JointTrajectory``, the
+setpoint and its preview, on ``command_topic``; the setpoint's positions only unless the
+controller allows a last point that still moves, a zero stamp unless ``trajectory_stamp`` is
+``setpoint``) or
 ``forward_command_controller`` (``std_msgs/Float64MultiArray`` of the positions on
 ``command_topic``). ``joint_names`` are the robot's names of the LWR's joints in the model's
 order; the command carries them and ``joint_states`` is read through them. See
@@ -252,8 +257,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "output", "lwr",
         "where the joint setpoints go: lwr = lwr/joint_trajectory (the mock lwr_driver), "
         "joint_trajectory_controller = a ros2_control JointTrajectoryController "
-        "(trajectory_msgs/JointTrajectory, one point per cycle), forward_command_controller = "
-        "a ros2_control position forward_command_controller (std_msgs/Float64MultiArray); see "
+        "(trajectory_msgs/JointTrajectory each cycle: the setpoint and its preview), "
+        "forward_command_controller = a ros2_control position forward_command_controller "
+        "(std_msgs/Float64MultiArray); see "
         "docs/ros2_control.md",
         choices=OUTPUTS, read_only=True,
     ),
@@ -265,6 +271,23 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "1.2 m/s is 12 mm past the last setpoint the envelope checked, inside its 20 mm "
         "workspace margin",
         0.0, 0.1, read_only=True,
+    ),
+    ParameterSpec(
+        "preview_s", 0.2,
+        "output lwr and joint_trajectory_controller: each setpoint is followed by the joint "
+        "positions the node would send over the next preview_s if no new hand came (the DMP "
+        "with the goal held, through the IK, timed within the envelope's speed and "
+        "acceleration limits, cut at its joint range and workspace), so that a driver whose "
+        "next setpoint is late goes on along the motion instead of holding (the live graph's "
+        "node process stalls for up to 0.17 s); 0 = none",
+        0.0, 1.0, read_only=True,
+    ),
+    ParameterSpec(
+        "preview_step_s", 0.05,
+        "time between the preview's points (s; a multiple of the control grid): the driver "
+        "interpolates linearly between them, a chord a dt^2/8 off the DMP's path (1-2.5 mm "
+        "at 50 ms for the tool's 3-8 m/s^2)",
+        0.002, 0.5, read_only=True,
     ),
     ParameterSpec(
         "command_topic", "",
@@ -413,6 +436,9 @@ class DmpNode(Node):
         self._point = JointTrajectoryPoint(time_from_start=Duration(sec=0,
                                                                     nanosec=round(hold_s * 1e9)))
         self._trajectory.points = [self._point]
+        self._hold_ns = round(hold_s * 1e9)  # the head point's time_from_start
+        self._preview_source: np.ndarray | None = None  # the preview the points were made of
+        self._preview_points: list[JointTrajectoryPoint] = []
         self._commands = Float64MultiArray()
         self._cartesian = PoseStamped()
         self._cartesian.header.frame_id = self._frame
@@ -498,6 +524,8 @@ class DmpNode(Node):
         values["exchange_offset"] = tuple(offset) if offset is not None and len(offset) else None
         for name in ("goal_model", "timing"):  # empty: the DMP file's
             values[name] = values.get(name) or None
+        if params.get("output") == "forward_command_controller":  # positions only: no preview
+            values["preview_s"] = 0.0
         return ControllerConfig(**values)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -768,6 +796,7 @@ class DmpNode(Node):
             if self._trajectory_velocities:
                 self._point.velocities = setpoint.velocities.tolist()
                 self._point.accelerations = setpoint.accelerations.tolist()
+            self._set_preview(setpoint)
             self._command_pub.publish(self._trajectory)
         position = self._cartesian.pose.position
         x, y, z = self._setpoint_position = tuple(setpoint.position.tolist())
@@ -775,6 +804,31 @@ class DmpNode(Node):
         o = self._cartesian.pose.orientation
         o.x, o.y, o.z, o.w = setpoint.orientation
         self._cartesian_pub.publish(self._cartesian)
+
+    def _set_preview(self, setpoint: Setpoint) -> None:
+        """The setpoint's preview after the head point: positions only, ``time_from_start``
+        from the setpoint's stamp, the points not after the head's dropped."""
+        stamps = setpoint.preview_stamps
+        if not len(stamps):
+            if len(self._trajectory.points) > 1:
+                self._trajectory.points = [self._point]
+            return
+        positions = setpoint.preview_positions
+        source = positions if positions.base is None else positions.base
+        if source is not self._preview_source:  # a new preview: its points' positions
+            self._preview_source = source
+            self._preview_points = [
+                JointTrajectoryPoint(positions=row) for row in source.tolist()
+            ]
+        points = self._preview_points[len(self._preview_points) - len(stamps):]
+        after = []
+        for point, t in zip(points, stamps.tolist(), strict=True):
+            offset_ns = round((t - setpoint.stamp) * 1e9)
+            if offset_ns > self._hold_ns:
+                point.time_from_start.sec, point.time_from_start.nanosec = divmod(
+                    offset_ns, 1_000_000_000)
+                after.append(point)
+        self._trajectory.points = [self._point, *after]
 
     # ------------------------------------------------------------------ markers
     def _on_marker_tick(self) -> None:

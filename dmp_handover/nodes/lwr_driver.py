@@ -11,9 +11,13 @@ With ``state_period`` the state is published at most that often (every cycle by 
 Commands. A single point is a setpoint. With ``velocities`` it is a state followed for its
 ``time_from_start`` (at least one cycle), moving at that velocity with the acceleration of the
 stream (from the previous setpoint), then held: a stream that stops leaves no stale velocity
-(:class:`dmp_handover.kinematics.mock_lwr.JointCommand`). Several points are a trajectory,
-interpolated linearly by their ``time_from_start`` from ``header.stamp`` (zero stamp: from
-receipt) and starting from the command in force at receipt.
+(:class:`dmp_handover.kinematics.mock_lwr.JointCommand`). Such a point followed by points with
+positions only is a setpoint and its preview (dmp_node's ``setpoint_preview_s``): after the
+hold the arm goes on from where it led through those points, linearly by their
+``time_from_start``, and holds the last one, so a stream that stalls keeps the motion going for
+as long as the preview reaches. Other sets of several points are a trajectory, interpolated
+linearly by their ``time_from_start`` from ``header.stamp`` (zero stamp: from receipt) and
+starting from the command in force at receipt.
 Robot model and health. The URDF (``share/dmp_handover/urdf/lwr4plus.urdf``, ``lwr_tool`` where
 ``tool_offset`` puts it) is published once on ``robot_description`` (``std_msgs/String``,
 transient local, as robot_state_publisher does), and ``/diagnostics``
@@ -56,7 +60,12 @@ from trajectory_msgs.msg import JointTrajectory
 from dmp_handover.errors import InputError
 from dmp_handover.kinematics import BASE_FRAME, READY_POSTURE, LwrKinematics
 from dmp_handover.kinematics.lwr import DEFAULT_TOOL_OFFSET_M, robot_description
-from dmp_handover.kinematics.mock_lwr import JointCommand, JointDynamics, parse_joint_command
+from dmp_handover.kinematics.mock_lwr import (
+    JointCommand,
+    JointDynamics,
+    parse_joint_command,
+    stream_setpoint,
+)
 from dmp_handover.nodes._diagnostics import ERROR, OK, WARN, CycleWindow, DiagnosticsReporter
 from dmp_handover.nodes._runtime import (
     ParameterSpec,
@@ -296,8 +305,11 @@ class LwrDriver(Node):
             )
             now_ns = self.get_clock().now().nanoseconds
             start_ns = _stamp_ns(msg.header.stamp) or now_ns
-            if len(times_s) == 1:
+            if len(times_s) == 1 or velocity is not None:
                 command = self._setpoint(positions[0], velocity, start_ns, times_s[0])
+                if len(times_s) > 1:  # a setpoint and its preview
+                    knots = start_ns + np.round(times_s[1:] * 1e9).astype(np.int64)
+                    command = command.with_preview(knots, positions[1:])
             else:
                 knots = start_ns + np.round(times_s * 1e9).astype(np.int64)
                 q_now = self._command.sample(now_ns)[0]
@@ -321,19 +333,8 @@ class LwrDriver(Node):
     ) -> JointCommand:
         """A setpoint; with velocities, a state followed for its time_from_start (at least a
         cycle), its acceleration estimated from the previous setpoint of the stream."""
-        if velocity is None:
-            return JointCommand.setpoint(position)
-        hold_s = max(period_s, self._cycle_ns * 1e-9)
-        acceleration = None
-        previous = self._command
-        gap_s = (start_ns - previous.start_ns) * 1e-9
-        if len(previous.knots_ns) == 1 and 0.0 < gap_s <= 4.0 * hold_s:
-            acceleration = np.clip(
-                (velocity - previous.velocity) / gap_s,
-                -self.dynamics.acceleration_limit,
-                self.dynamics.acceleration_limit,
-            )
-        return JointCommand.setpoint(position, velocity, acceleration, start_ns, hold_s)
+        return stream_setpoint(self._command, position, velocity, start_ns, period_s,
+                               self._cycle_ns * 1e-9, self.dynamics.acceleration_limit)
 
     # -- the cycle -------------------------------------------------------------------------------
     def _on_cycle(self) -> None:

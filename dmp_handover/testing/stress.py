@@ -253,6 +253,45 @@ class SetpointMonitor:
         peak["tool_speed"] = max(peak["tool_speed"], float(np.linalg.norm(tool - prev_tool))
                                  / (float(self.limits.max_tool_speed) * dt1))
 
+    def check_preview(self, stamp_ns: int, points: list[tuple[int, Iterable[float]]]) -> bool:
+        """Check a setpoint's preview: ``points`` (time_from_start ns, positions) after the
+        setpoint stamped ``stamp_ns``. Each point within the joint range and the workspace,
+        their times increasing, and from point to point the joint and tool speeds within the
+        limits on their times (the first is judged by the driver's dynamics: it follows it
+        from where the setpoint's hold led). True if so (else counted, kinds ``preview_*``)."""
+        before = self.violations
+        previous: tuple[int, np.ndarray, np.ndarray] | None = None
+        for offset_ns, positions in points:
+            q = np.asarray(list(positions), dtype=float)
+            if q.shape != (7,) or not np.all(np.isfinite(q)):
+                self._fail("preview_malformed", f"positions {q.tolist()}")
+                return False
+            if np.any(q < self._lower) or np.any(q > self._upper):
+                self._fail("preview_joint_range", f"{np.round(q, 4).tolist()} at +{offset_ns} ns")
+            tool = self._tool(q)
+            ws = self._workspace
+            box_slack = np.abs(tool) * RELATIVE_SLACK + ABSOLUTE_SLACK
+            depth = ws.keep_out_radius - float(np.linalg.norm(tool - ws.keep_out_center))
+            if not (np.all(tool >= ws.minimum - box_slack) and np.all(tool <= ws.maximum
+                                                                       + box_slack)) \
+                    or depth > ABSOLUTE_SLACK + RELATIVE_SLACK * ws.keep_out_radius:
+                self._fail("preview_workspace", f"tool at {np.round(tool, 4).tolist()} m")
+            if previous is not None:
+                dt = (offset_ns - previous[0]) * 1e-9
+                if dt <= 0.0:
+                    self._fail("preview_time", f"time_from_start {offset_ns} ns after "
+                               f"{previous[0]} ns")  # fmt: skip
+                    return False
+                speed = np.abs(q - previous[1]) / dt
+                if np.any(np.abs(q - previous[1]) > _bound(self._vmax * dt)):
+                    self._fail("preview_joint_speed",
+                               f"{np.round(speed, 3).tolist()} rad/s at +{offset_ns} ns")
+                if float(np.linalg.norm(tool - previous[2])) > _bound(
+                        float(self.limits.max_tool_speed) * dt):
+                    self._fail("preview_tool_speed", f"at +{offset_ns} ns")
+            previous = (offset_ns, q, tool)
+        return self.violations == before
+
     def check(self, positions: Iterable[float], velocities: Iterable[float] = (),
               stamp_ns: int | None = None) -> bool:  # fmt: skip
         """Check one setpoint; True if it is within every limit (else counted and described).
@@ -474,13 +513,19 @@ class SimGraph(SimHarness):
 
     # -- observation -----------------------------------------------------------------------------
     def _on_setpoint(self, msg: Any) -> None:
-        point = msg.points[0] if len(msg.points) == 1 else None
-        if point is None or list(msg.joint_names) != list(JOINT_NAMES):
+        point = msg.points[0] if msg.points else None
+        preview = msg.points[1:]
+        if point is None or list(msg.joint_names) != list(JOINT_NAMES) or any(
+                len(p.velocities) for p in preview):
             self.monitor._fail("malformed", f"{len(msg.points)} points, names {msg.joint_names}")
             return
         stamp = msg.header.stamp
-        self.monitor.check(point.positions, point.velocities,
-                           stamp.sec * 1_000_000_000 + stamp.nanosec)  # fmt: skip
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        self.monitor.check(point.positions, point.velocities, stamp_ns)
+        if preview:
+            self.monitor.check_preview(stamp_ns, [
+                (p.time_from_start.sec * 1_000_000_000 + p.time_from_start.nanosec, p.positions)
+                for p in preview])  # fmt: skip
         if self.keep_setpoints:
             self.setpoints.append((stamp.sec * 1_000_000_000 + stamp.nanosec,
                                    np.array(point.positions)))  # fmt: skip
