@@ -60,3 +60,20 @@ def ros_context():
     rclpy.init(context=context)
     yield context
     rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope="session")
+def reach_dmp():
+    """A 3-D decoupled DMP (kv = D) learned from a minimum-jerk reach of 1 s in lwr_base, from
+    (0.3, 0, -0.5) to (0.6, 0.05, -0.3) m with a sideways and upward bow: the controller's
+    tests' DMP (ROS-free)."""
+    import numpy as np
+
+    from dmp_handover.dmp import DMP
+
+    t = np.linspace(0.0, 1.0, 201)
+    s = 10 * t**3 - 15 * t**4 + 6 * t**5
+    x0, goal = np.array([0.3, 0.0, -0.5]), np.array([0.6, 0.05, -0.3])
+    y = x0 + np.outer(s, goal - x0) + np.outer(np.sin(np.pi * t), [0.0, 0.04, 0.06])
+    return DMP.learn(t, y, formulation="decoupled", K=150.0, mu=0.7, sigma=0.05,
+                     kv=2.0 * np.sqrt(150.0))  # fmt: skip

@@ -40,14 +40,9 @@ def kinematics() -> LwrKinematics:
 
 
 @pytest.fixture(scope="module")
-def dmp() -> DMP:
-    """A 3-D decoupled DMP (kv = D) learned from a minimum-jerk reach of 1 s in lwr_base."""
-    t = np.linspace(0.0, 1.0, 201)
-    s = 10 * t**3 - 15 * t**4 + 6 * t**5
-    x0, goal = np.array([0.3, 0.0, -0.5]), np.array([0.6, 0.05, -0.3])
-    y = x0 + np.outer(s, goal - x0) + np.outer(np.sin(np.pi * t), [0.0, 0.04, 0.06])
-    return DMP.learn(t, y, formulation="decoupled", K=150.0, mu=0.7, sigma=0.05,
-                     kv=2.0 * np.sqrt(150.0))  # fmt: skip
+def dmp(reach_dmp) -> DMP:
+    """The 1 s minimum-jerk reach DMP (conftest ``reach_dmp``)."""
+    return reach_dmp
 
 
 def still(position=HAND):
