@@ -68,6 +68,7 @@ def closed_loop(
     duration_s: float,
     stalls: Sequence[tuple[float, float]] = (),
     preview_s: float = 0.0,
+    preview_step_s: float = ControllerConfig.preview_step_s,
     start_s: float = 0.05,
     rate_hz: float = 500.0,
     hold_s: float = HOLD_S,
@@ -85,9 +86,9 @@ def closed_loop(
         :data:`HAND_RATE_HZ`.
     stalls : sequence of (start, length)
         Intervals (s) in which the controller neither ticks nor receives.
-    preview_s : float
-        The controller's ``preview_s`` (0: none): the arm continues through it after a
-        setpoint's hold.
+    preview_s, preview_step_s : float
+        The controller's ``preview_s`` (0: none) and ``preview_step_s``: the arm continues
+        through the preview after a setpoint's hold.
     start_s : float
         When ``dmp/start`` is called (s).
     rate_hz, hold_s : float
@@ -95,7 +96,8 @@ def closed_loop(
     q0 : ndarray, optional
         The arm's initial posture (default: the model's ready posture).
     """
-    config = ControllerConfig(rate_hz=rate_hz, auto_start=False, preview_s=preview_s)
+    config = ControllerConfig(rate_hz=rate_hz, auto_start=False, preview_s=preview_s,
+                              preview_step_s=preview_step_s)
     controller = HandoverController(dmp, kinematics, config)
     q0 = kinematics.ready_posture() if q0 is None else np.asarray(q0, dtype=float)
     arm = JointDynamics(q0, kinematics.lower, kinematics.upper, kinematics.velocity_limit,
