@@ -14,7 +14,7 @@
     preview_s: 0.2                # output lwr / joint_trajectory_controller: the setpoint's
                                   # preview, where the arm goes next if no new hand came (s;
                                   # 0 = none): a driver whose next setpoint is late follows it
-    preview_step_s: 0.1           # between the preview's points (s)
+    preview_step_s: 0.05          # between the preview's points (s)
     base_frame: lwr_base
     goal_timeout_s: 0.5           # hand silent longer (s): decelerate and hold
     joint_state_timeout_s: 0.2    # joint_states older (s): no motion

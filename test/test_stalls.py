@@ -47,7 +47,7 @@ def _still(t: float) -> np.ndarray:
 
 def test_a_stalled_loop_leaves_the_arm_on_its_path_with_the_preview(dmp, kinematics):
     """Two stalls of 0.15 s, the hand still (what the preview assumes): with the preview the
-    tool stays within the error of following the preview's chords (0.1 s), a a_max dt^2 / 8 off
+    tool stays within the error of following the preview's chords (50 ms), a a_max dt^2 / 8 off
     the path plus the lag of the arm's 10 Hz response to their corners (a velocity step of
     a_max dt, a lag of that over omega), a_max the tool's largest acceleration during the
     stalls in the run without them; without a preview the arm stops after the 10 ms hold,

@@ -2,7 +2,7 @@
 """Print the table of ``dmp-handover demo --realtime`` against the deterministic demo.
 
 Usage: ``python tools/bench_realtime.py [BAG ...] [--start receiver_onset|auto|both]
-[--clock system|recording|both] [--preview on|off|both] [--json FILE]`` (default: every
+[--clock system|recording|both] [--preview on|off|both|LIST] [--json FILE]`` (default: every
 bundled recording, both start modes, the real-time graph on the system clock with dmp_node's
 preview; about 20 s per recording, start mode, clock and preview). See
 :mod:`dmp_handover.benchmarks.realtime` for what is compared; the table
@@ -34,15 +34,16 @@ def main() -> int:
     parser.add_argument("--start", choices=[*START_MODES, "both"], default="both")
     parser.add_argument("--clock", choices=[*CLOCKS, "both"], default="system",
                         help="the clock of the real-time graph (demo.realtime_clock)")
-    parser.add_argument("--preview", choices=[*PREVIEWS, "both"], default="on",
-                        help="dmp_node's preview_s: its default (on) or 0 (off)")
+    parser.add_argument("--preview", default="on",
+                        help="dmp_node's preview: on (its defaults), off (preview_s 0), both, or "
+                             "a comma-separated list of those and preview_step_s values (s)")
     parser.add_argument("--json", type=Path, help="also write the rows as JSON")
     parser.add_argument("--workdir", type=Path,
                         help="keep each run's output (logs, bags) here (default: a temporary one)")
     args = parser.parse_args()
     starts = START_MODES if args.start == "both" else (args.start,)
     clocks = CLOCKS if args.clock == "both" else (args.clock,)
-    previews = PREVIEWS if args.preview == "both" else (args.preview,)
+    previews = PREVIEWS if args.preview == "both" else tuple(args.preview.split(","))
     report = run_comparison(args.bags or None, starts, workdir=args.workdir, clocks=clocks,
                             previews=previews)
     print(format_table(report))

@@ -49,9 +49,22 @@ def bundled_recordings(root: Path | None = None) -> list[Path]:
 CLOCKS = ("system", "recording")
 
 
-#: dmp_node's ``preview_s`` in the real-time runs: ``on`` = the node's default, ``off`` = 0 (the
-#: driver holds a late setpoint after ``setpoint_hold_s``).
+#: dmp_node's preview in the real-time runs: ``on`` = the node's defaults, ``off`` =
+#: ``preview_s`` 0 (the driver holds a late setpoint after ``setpoint_hold_s``); a number is the
+#: preview on with that ``preview_step_s`` (s), to compare steps side by side.
 PREVIEWS = ("on", "off")
+
+
+def _check_preview(preview: str) -> str:
+    if preview in PREVIEWS:
+        return preview
+    try:
+        step = float(preview)
+    except ValueError:
+        step = 0.0
+    if not step > 0.0:
+        raise ValueError(f"preview: expected on, off or a preview_step_s in s, got {preview!r}")
+    return preview
 
 
 def _run(bag: Path, start: str, mode: str, out: Path, clock: str = "system",
@@ -60,9 +73,10 @@ def _run(bag: Path, start: str, mode: str, out: Path, clock: str = "system",
 
     config = load_graph_config(None)
     config["demo"]["realtime_clock"] = clock
-    if preview == "off":
+    if preview != "on":
         node = config["nodes"]["dmp_node"]
-        node["parameters"] = {**(node.get("parameters") or {}), "preview_s": 0.0}
+        change = {"preview_s": 0.0} if preview == "off" else {"preview_step_s": float(preview)}
+        node["parameters"] = {**(node.get("parameters") or {}), **change}
     result = run_demo(bag=bag, out_dir=out, config=config, start=start, mode=mode,
                       progress=False, figures=False, quiet=True)  # fmt: skip
     return result.metrics["results"][0]
@@ -137,8 +151,7 @@ def run_comparison(
         if clock not in CLOCKS:
             raise ValueError(f"clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
     for preview in previews:
-        if preview not in PREVIEWS:
-            raise ValueError(f"preview: expected one of {', '.join(PREVIEWS)}, got {preview!r}")
+        _check_preview(preview)
     bags = list(bags) if bags is not None else bundled_recordings()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     load_before = os.getloadavg()[0]

@@ -145,8 +145,8 @@ PREVIEW_MIN_SEGMENT = 0.25
 #: A segment at a speed limit gets this factor more time: its times go out rounded to the
 #: nanosecond (``time_from_start``), which must not put it over the limit.
 PREVIEW_TIME_SLACK = 1.0 + 1e-6
-#: IK iterations per preview point: its points are a preview step apart (0.1 s, centimetres
-#: of the tool). One from the last point leaves millimetres (the residual grows with the step's
+#: IK iterations per preview point: its points are a preview step apart (50 ms, centimetres of
+#: the tool). One from the last point leaves millimetres (the residual grows with the step's
 #: square); from the last point moved on by the path's slope (the seed of _compute_preview)
 #: it leaves the curvature's, under 0.1 mm, as two iterations do at twice the cost.
 PREVIEW_IK_ITERATIONS = 1
@@ -265,7 +265,7 @@ class ControllerConfig:
     goal_model: str | None = None
     timing: str | None = None
     preview_s: float = 0.0
-    preview_step_s: float = 0.1
+    preview_step_s: float = 0.05
 
     def __post_init__(self) -> None:
         for name in (GOAL_MODEL_KEY, TIMING_KEY):

@@ -14,7 +14,7 @@ positions, velocities and accelerations of the envelope's trajectory at that tim
 ``time_from_start`` is ``setpoint_hold_s`` (10 ms; at least the period), for which a driver may
 follow that state until the next setpoint comes, as the mock ``lwr_driver`` does: a cycle that
 comes late (a loaded machine) then neither stops the arm nor makes it catch up. During a motion
-the points after it are the preview (``preview_s``, 0.2 s every ``preview_step_s``, 0.1 s;
+the points after it are the preview (``preview_s``, 0.2 s every ``preview_step_s``, 50 ms;
 positions only): where the node would send the arm next if no new hand came
 (:attr:`~dmp_handover.control.Setpoint.preview_stamps`), so that a driver whose next setpoint
 is later still than the hold goes on along the motion (``lwr_driver`` does) instead of holding.
@@ -283,11 +283,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         0.0, 1.0, read_only=True,
     ),
     ParameterSpec(
-        "preview_step_s", 0.1,
+        "preview_step_s", 0.05,
         "time between the preview's points (s; a multiple of the control grid): the driver "
-        "interpolates linearly between them, a chord a dt^2/8 off the DMP's path; with stalls "
-        "of 0.05-0.17 s 0.1 s kept the arm as near its path as 0.05 s did, at half the IK and "
-        "message cost (tools/bench_stalls.py)",
+        "interpolates linearly between them, a chord a dt^2/8 off the DMP's path (1-2.5 mm at "
+        "50 ms for the tool's 3-8 m/s^2); 0.1 s halves the IK and message cost and did as well "
+        "in one process with stalls (tools/bench_stalls.py), worse in the live graph side by "
+        "side (docs/performance.md, Session 6)",
         0.002, 0.5, read_only=True,
     ),
     ParameterSpec(
