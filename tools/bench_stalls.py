@@ -28,7 +28,7 @@ def _tick_cost_us(dmp, kinematics, preview_s: float, rounds: int = 3) -> tuple[f
     from dmp_handover.control import ControllerConfig, HandoverController
 
     hand = np.array([0.7, -0.05, -0.4])
-    costs = []
+    medians, means = [], []
     for _ in range(rounds):
         c = HandoverController(dmp, kinematics, ControllerConfig(auto_start=False,
                                                                  preview_s=preview_s))
@@ -46,9 +46,8 @@ def _tick_cost_us(dmp, kinematics, preview_s: float, rounds: int = 3) -> tuple[f
             setpoint = c.tick(t)
             spent.append(time.perf_counter() - begin)
             q = setpoint.positions
-        costs.append(float(np.median(spent)) * 1e6)
-        costs.append(float(np.mean(spent)) * 1e6)
-    medians, means = costs[::2], costs[1::2]
+        medians.append(float(np.median(spent)) * 1e6)
+        means.append(float(np.mean(spent)) * 1e6)
     return float(np.median(medians)), float(np.median(means))
 
 

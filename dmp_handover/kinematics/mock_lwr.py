@@ -317,8 +317,10 @@ def parse_joint_command(
                 speeds = [float(point_velocities[i]) for i in order]
             if not all(map(math.isfinite, speeds)):
                 raise InputError(f"points[{k}]: velocities must be finite")
-            velocity = np.array(speeds) if k == 0 else None
-            later_velocities = later_velocities or k > 0
+            if k == 0:
+                velocity = np.array(speeds)
+            else:
+                later_velocities = True
         if not (math.isfinite(time_s) and time_s >= 0.0):
             raise InputError(f"points[{k}]: time_from_start must be finite and >= 0")
         if k and time_s <= times[k - 1]:

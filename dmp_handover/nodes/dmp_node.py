@@ -435,10 +435,9 @@ class DmpNode(Node):
         hold_s = self._period_s
         if self._output == "lwr":
             hold_s = max(hold_s, float(self._params["setpoint_hold_s"]))
-        self._point = JointTrajectoryPoint(time_from_start=Duration(sec=0,
-                                                                    nanosec=round(hold_s * 1e9)))
-        self._trajectory.points = [self._point]
         self._hold_ns = round(hold_s * 1e9)  # the head point's time_from_start
+        self._point = JointTrajectoryPoint(time_from_start=Duration(sec=0, nanosec=self._hold_ns))
+        self._trajectory.points = [self._point]
         self._preview_source: np.ndarray | None = None  # the preview the points were made of
         self._preview_points: list[JointTrajectoryPoint] = []
         self._commands = Float64MultiArray()

@@ -12,7 +12,7 @@ Commands. A single point is a setpoint. With ``velocities`` it is a state follow
 ``time_from_start`` (at least one cycle), moving at that velocity with the acceleration of the
 stream (from the previous setpoint), then held: a stream that stops leaves no stale velocity
 (:class:`dmp_handover.kinematics.mock_lwr.JointCommand`). Such a point followed by points with
-positions only is a setpoint and its preview (dmp_node's ``setpoint_preview_s``): after the
+positions only is a setpoint and its preview (dmp_node's ``preview_s``): after the
 hold the arm goes on from where it led through those points, linearly by their
 ``time_from_start``, and holds the last one, so a stream that stalls keeps the motion going for
 as long as the preview reaches. Other sets of several points are a trajectory, interpolated
@@ -306,7 +306,11 @@ class LwrDriver(Node):
             now_ns = self.get_clock().now().nanoseconds
             start_ns = _stamp_ns(msg.header.stamp) or now_ns
             if len(times_s) == 1 or velocity is not None:
-                command = self._setpoint(positions[0], velocity, start_ns, times_s[0])
+                # a state followed for its time_from_start (at least a cycle), its
+                # acceleration from the previous setpoint of the stream
+                command = stream_setpoint(self._command, positions[0], velocity, start_ns,
+                                          times_s[0], self._cycle_ns * 1e-9,
+                                          self.dynamics.acceleration_limit)  # fmt: skip
                 if len(times_s) > 1:  # a setpoint and its preview
                     knots = start_ns + np.round(times_s[1:] * 1e9).astype(np.int64)
                     command = command.with_preview(knots, positions[1:])
@@ -327,14 +331,6 @@ class LwrDriver(Node):
         self._command_ns = now_ns
         self.accepted_commands += 1
         self._window_counts["accepted"] += 1
-
-    def _setpoint(
-        self, position: np.ndarray, velocity: np.ndarray | None, start_ns: int, period_s: float
-    ) -> JointCommand:
-        """A setpoint; with velocities, a state followed for its time_from_start (at least a
-        cycle), its acceleration estimated from the previous setpoint of the stream."""
-        return stream_setpoint(self._command, position, velocity, start_ns, period_s,
-                               self._cycle_ns * 1e-9, self.dynamics.acceleration_limit)
 
     # -- the cycle -------------------------------------------------------------------------------
     def _on_cycle(self) -> None:

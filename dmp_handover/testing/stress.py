@@ -208,6 +208,17 @@ class SetpointMonitor:
     def _tool(self, q: np.ndarray) -> np.ndarray:
         return self.kinematics.forward(q)[:3, 3].copy()
 
+    def _in_workspace(self, tool: np.ndarray) -> bool:
+        """Whether the tool position (3,) is in the workspace box and out of the keep-out
+        sphere, to rounding (:data:`RELATIVE_SLACK`, :data:`ABSOLUTE_SLACK`)."""
+        ws = self._workspace
+        box_slack = np.abs(tool) * RELATIVE_SLACK + ABSOLUTE_SLACK
+        inside_box = np.all(tool >= ws.minimum - box_slack) and np.all(
+            tool <= ws.maximum + box_slack
+        )
+        depth = ws.keep_out_radius - float(np.linalg.norm(tool - ws.keep_out_center))
+        return bool(inside_box) and depth <= ABSOLUTE_SLACK + RELATIVE_SLACK * ws.keep_out_radius
+
     def _fail(self, kind: str, text: str) -> None:
         self.violations += 1
         self.kinds[kind] += 1
@@ -269,12 +280,7 @@ class SetpointMonitor:
             if np.any(q < self._lower) or np.any(q > self._upper):
                 self._fail("preview_joint_range", f"{np.round(q, 4).tolist()} at +{offset_ns} ns")
             tool = self._tool(q)
-            ws = self._workspace
-            box_slack = np.abs(tool) * RELATIVE_SLACK + ABSOLUTE_SLACK
-            depth = ws.keep_out_radius - float(np.linalg.norm(tool - ws.keep_out_center))
-            if not (np.all(tool >= ws.minimum - box_slack) and np.all(tool <= ws.maximum
-                                                                       + box_slack)) \
-                    or depth > ABSOLUTE_SLACK + RELATIVE_SLACK * ws.keep_out_radius:
+            if not self._in_workspace(tool):
                 self._fail("preview_workspace", f"tool at {np.round(tool, 4).tolist()} m")
             if previous is not None:
                 dt = (offset_ns - previous[0]) * 1e-9
@@ -317,13 +323,7 @@ class SetpointMonitor:
                         or np.any(np.abs(dq) > _bound(self._vmax))):  # fmt: skip
             self._fail("published_velocity", f"velocities {np.round(dq, 4).tolist()}")
         tool = self._tool(q)
-        ws = self._workspace
-        box_slack = np.abs(tool) * RELATIVE_SLACK + ABSOLUTE_SLACK
-        inside_box = np.all(tool >= ws.minimum - box_slack) and np.all(
-            tool <= ws.maximum + box_slack
-        )
-        depth = ws.keep_out_radius - float(np.linalg.norm(tool - ws.keep_out_center))
-        if not inside_box or depth > ABSOLUTE_SLACK + RELATIVE_SLACK * ws.keep_out_radius:
+        if not self._in_workspace(tool):
             self._fail("workspace", f"tool at {np.round(tool, 4).tolist()} m")
         continuing = []
         problems: list[tuple[str, str]] = [("stream_start", "no previous setpoint")]
