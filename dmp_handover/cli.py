@@ -61,6 +61,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         evaluation = run_pair_evaluation(
             sources, Path(args.out), designs=designs, exchange_offset=args.exchange_offset,
             processed_scale=args.processed_scale, variants=_variants(args.variants),
+            settings=_settings(args),
         )
         print(evaluation.report_file)
         return 0
@@ -74,8 +75,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         with_sweep=not args.no_sweep,
         with_figures=not args.no_figures,
         variants=_variants(args.variants),
+        settings=_settings(args),
     )
     return 0
+
+
+def _settings(args: argparse.Namespace):
+    """The experiment's DMP settings with ``--mu`` (InputError naming a bad value)."""
+    from dataclasses import replace
+
+    from dmp_handover.experiment.settings import DEFAULT_SETTINGS
+
+    return DEFAULT_SETTINGS if args.mu is None else replace(DEFAULT_SETTINGS, mu=args.mu)
 
 
 def _variants(text: str | None) -> tuple[str, ...] | None:
@@ -201,6 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variants", default=None,
                    help="comma-separated variants to run (default: all: the paper's four, the "
                    "options predicted, coupled, predicted_coupled, and replay)")
+    p.add_argument("--mu", type=float, default=None,
+                   help="centre of the goal weighting w_g (eq 9-10) in normalised time, for "
+                   "every DMP of the run (default 0.7, the paper's; docs/prediction_study.md "
+                   "measures 0.4 on real handovers)")
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser(

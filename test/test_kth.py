@@ -6,6 +6,7 @@ Only the bundled bags (``bags/kth``) and CSV files written here are read: nothin
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -216,6 +217,50 @@ def test_pair_evaluation_on_the_bundled_real_bags(real, tmp_path):
     assert all(r["arrival_time_error_s"] is not None for r in replay)
     text = ev.report_file.read_text()
     assert "Khanna" in text and "replay" in text and "Targets" in text
+
+
+def test_the_recorded_taker_scores_as_a_human_taker(real):
+    """The speed ratio gives the taker's own path (de-noised as its reference is) the human's
+    value, 1: on these recordings the taker's peak speed is in its approach, not in its
+    retreat with the object after the exchange (which the whole run includes)."""
+    demo, others = real
+    for path in (demo, *others[:3]):
+        trial = evaluate.load_trial(path)
+        smooth = learn.low_pass(trial.t_receiver, trial.receiver)  # as the trial's reference
+        inside = (trial.t_receiver >= trial.onset_time) & (trial.t_receiver <= trial.end_time)
+        own = evaluate.DrivenPath(trial.t_receiver[inside], smooth[inside])
+        scores = evaluate.score(trial, own)
+        assert scores.peak_speed_ratio == pytest.approx(1.0, abs=0.02), path.name
+
+
+def test_evaluate_mu_sets_when_every_dmp_turns_to_the_goal(real, tmp_path, capsys):
+    """``evaluate --mu`` drives every DMP of the run with that goal weighting (eq 9-10): the
+    rows are the library's with that setting, the report says so; a bad value exits 2 naming
+    it."""
+    from dataclasses import replace
+
+    from dmp_handover.experiment.pairs import run_pair_evaluation
+    from dmp_handover.experiment.settings import DEFAULT_SETTINGS
+
+    demo, others = real
+    bags = [str(p) for p in (demo, *others) if "P1_" in p.name][:4]
+    rmse = {}
+    for mu in ("0.7", "0.3"):
+        out = tmp_path / mu
+        assert cli_main(["evaluate", *bags, "--design", "within-pair", "--no-figures",
+                         "--variants", "decoupled_kv", "--mu", mu, "--out", str(out)]) == 0
+        assert f"mu = {mu}" in (out / "report.md").read_text()
+        rmse[mu] = [r["rmse_m"] for r in json.loads((out / "metrics.json").read_text())[
+            "results"]]
+    library = run_pair_evaluation([Path(b) for b in bags], tmp_path / "lib",
+                                  designs=("within pair",), variants=("decoupled_kv",),
+                                  settings=replace(DEFAULT_SETTINGS, mu=0.3), progress=False)
+    assert [r.rmse_m for r in library.rows["within pair"]] == rmse["0.3"]
+    assert rmse["0.3"] != rmse["0.7"]
+    capsys.readouterr()
+    assert cli_main(["evaluate", *bags, "--design", "within-pair", "--mu", "nan",
+                     "--out", str(tmp_path / "bad")]) == 2
+    assert "mu" in capsys.readouterr().err
 
 
 def test_reading_a_missing_source_names_it(tmp_path):

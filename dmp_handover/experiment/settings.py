@@ -40,6 +40,8 @@ class DmpSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise InputError(f"{name}: must be a finite value > 0, got {value}")
+        if not math.isfinite(self.mu):
+            raise InputError(f"mu: must be a finite value, got {self.mu}")
         if not (math.isfinite(self.kv_over_d) and self.kv_over_d >= 0.0):
             raise InputError(f"kv_over_d: must be a finite value >= 0, got {self.kv_over_d}")
 

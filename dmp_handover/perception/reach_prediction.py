@@ -14,8 +14,8 @@ with start time :math:`t_0`, duration :math:`T`, start :math:`x_0` and end point
 its speed is the symmetric bell :math:`\lVert x_f - x_0\rVert\,30\tau^2(1-\tau)^2/T` (peak
 :math:`1.875\lVert x_f - x_0\rVert/T` at mid-reach). For fixed :math:`(t_0, T)` the profile is
 linear in :math:`(x_0, x_f)`, so the fit is a *variable projection*: a grid over
-:math:`(t_0, T)` (coarse, then refined twice around the best cell), each cell solved in closed
-form (a 2x2 least-squares problem shared by the three axes), its residual sum of squares
+:math:`(t_0, T)` (coarse, then refined three times around the best cells), each cell solved in
+closed form (a 2x2 least-squares problem shared by the three axes), its residual sum of squares
 :math:`\mathrm{RSS}` scored as a log-posterior
 
 .. math::
@@ -83,7 +83,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
 from scipy.special import ndtr, ndtri
 
 __all__ = ["ReachEstimate", "ReachPredictor", "ReachPredictorConfig", "minimum_jerk"]
@@ -92,9 +91,14 @@ Array = NDArray[np.float64]
 
 #: How many of the best cells each refinement of the grid looks around (the fit can be
 #: multi-modal early in a reach: a local refinement of the single best cell may miss the mode).
-REFINE_AROUND = (4, 2)
-#: Most evaluations of the Nelder-Mead polish of the best grid cell.
-POLISH_EVALUATIONS = 40
+#: Each round halves the cell and evaluates the 27 neighbours of each kept cell in one batch;
+#: after the three rounds a cell spans 2.2 % of the duration, 0.9 % of it in start time and
+#: 0.02 in the lognormal's sigma, below what 5 mm of noise on a reach resolves. (A
+#: Nelder-Mead polish of the best cell, 40 sequential one-cell evaluations, cost three
+#: quarters of the refit before; without it the mean error against the exchange point at each
+#: tenth of the reach moved by at most 1 mm on 95 KTH handovers, a single estimate's end point
+#: by 0.5 mm in the median, 10 mm at the 95th percentile.)
+REFINE_AROUND = (4, 2, 1)
 #: Seconds of rest before a movement's first moving sample included in its fit.
 REST_CONTEXT_S = 0.2
 
@@ -515,32 +519,6 @@ def _fit_reach(
         all_rss.append(rss)
         all_a0.append(a0)
         all_b.append(b)
-    # polish the best cell off the grid (Nelder-Mead on the log-posterior, the grid's last
-    # cell size as the initial simplex): the likelihood is sharp when the noise is low
-    sigma2 = max(sigma2_floor, float(np.min(rss)) / n)
-    score = _log_posterior(rss, cells[0], cfg, eff, n, sigma2)
-    start_cell = cells[:, int(np.argmax(score))]
-    dims = 2 if kind == "minimum_jerk" else 3
-
-    def objective(p: Array) -> float:
-        cell = start_cell.copy()
-        cell[:dims] = np.clip(p, lows[:dims], highs[:dims])
-        r = evaluate(cell[:, None])[0]
-        if not np.isfinite(r[0]):
-            return 1e300
-        return -float(_log_posterior(r, cell[:1], cfg, eff, n, sigma2)[0])
-
-    simplex = start_cell[:dims] + np.vstack([np.zeros(dims), np.diag(steps[:dims])])
-    polished = minimize(objective, start_cell[:dims], method="Nelder-Mead",
-                        options={"initial_simplex": simplex, "maxfev": POLISH_EVALUATIONS,
-                                 "xatol": 1e-4, "fatol": 1e-3})
-    cell = start_cell.copy()
-    cell[:dims] = np.clip(polished.x, lows[:dims], highs[:dims])
-    r, a1, b1 = evaluate(cell[:, None])
-    all_cells.append(cell[:, None])
-    all_rss.append(r)
-    all_a0.append(a1)
-    all_b.append(b1)
     cells = np.concatenate(all_cells, axis=1)
     rss = np.concatenate(all_rss)
     a0 = np.concatenate(all_a0)
