@@ -77,8 +77,9 @@ def prediction_errors(trials):
     return out
 
 
-#: The goal weighting's centre of the rows "mu 0.4" (docs/prediction_study.md: chosen on pairs
-#: 1-4, checked on pairs 5-8).
+#: The goal weighting's centre of the rows "mu 0.4": the lowest RMSE on all eight KTH pairs of
+#: 0.7, 0.5, 0.4, 0.3 (in-sample; docs/prediction_study.md chooses on pairs 1-4 and checks on
+#: pairs 5-8, where the gain does not hold).
 EARLY_MU = 0.4
 BOUND_ROWS = (
     "decoupled_kv (the paper, mu 0.7)",
