@@ -77,9 +77,10 @@ def prediction_errors(trials):
     return out
 
 
-#: The goal weighting's centre of the rows "mu 0.4": the lowest RMSE on all eight KTH pairs of
-#: 0.7, 0.5, 0.4, 0.3 (in-sample; docs/prediction_study.md chooses on pairs 1-4 and checks on
-#: pairs 5-8, where the gain does not hold).
+#: The goal weighting's centre of the rows "mu 0.4": of 0.7, 0.5, 0.4, 0.3 and 0.2 the lowest
+#: within-pair RMSE on all eight KTH pairs (across pairs 0.3 was 0.7 mm lower), in-sample;
+#: docs/prediction_study.md chooses on pairs 1-4 and checks on pairs 5-8, where the gain does
+#: not hold.
 EARLY_MU = 0.4
 BOUND_ROWS = (
     "decoupled_kv (the paper, mu 0.7)",
