@@ -103,11 +103,14 @@ def test_within_a_node_timers_run_before_subscriptions(make):
         dispatcher.close()
 
 
-def _timer_firings(clock_pub, dispatcher_or_graph, node, steps: int, step_ns: int) -> list[int]:
+def _timer_firings(clock_pub, dispatcher_or_graph, node, steps: int, step_ns: int,
+                   times_ns=None) -> list[int]:  # fmt: skip
+    """The times a 5 ms timer of ``node`` fires at while ``/clock`` takes ``steps`` steps of
+    ``step_ns`` (or the times ``times_ns``)."""
     fired = []
     node.create_timer(0.005, lambda: fired.append(node.get_clock().now().nanoseconds))
-    for k in range(1, steps + 1):
-        sec, nanosec = divmod(k * step_ns, 1_000_000_000)
+    for t in times_ns if times_ns is not None else [k * step_ns for k in range(1, steps + 1)]:
+        sec, nanosec = divmod(t, 1_000_000_000)
         clock_pub.publish(ClockMsg(clock=Time(sec=sec, nanosec=nanosec)))
         dispatcher_or_graph.spin_until_idle()
     return fired
@@ -127,7 +130,16 @@ def test_timers_fire_when_simulated_time_reaches_them(make):
     assert fired == [t * 1_000_000 for t in (6, 10, 16, 20, 26, 30)]
 
 
-def test_timer_firings_equal_the_executors(ros_context, make):
+#: A clock stepped by 2 ms from 1 s that jumps 1 s back at 1.04 s (a looping bag), goes on.
+JUMPING_BACK_NS = [1_000_000_000 + k * 2_000_000 for k in range(1, 21)] + [
+    k * 2_000_000 for k in range(1, 21)]
+
+
+@pytest.mark.parametrize("times_ns", [None, JUMPING_BACK_NS], ids=["steady", "jumping_back"])
+def test_timer_firings_equal_the_executors(ros_context, make, times_ns):
+    """On a steady clock, and on one jumping back past the timer's last call (where rcl puts
+    the next call one period from the new time), a dispatched timer fires when the executor's
+    does."""
     from rclpy.executors import SingleThreadedExecutor
 
     from dmp_handover.orchestration import Graph
@@ -143,7 +155,7 @@ def test_timer_firings_equal_the_executors(ros_context, make):
     while clock_pub.get_subscription_count() < 1 and time.monotonic() < deadline:
         graph.spin_once(0.01)
     try:
-        by_executor = _timer_firings(clock_pub, graph, node, steps=15, step_ns=2_000_000)
+        by_executor = _timer_firings(clock_pub, graph, node, 15, 2_000_000, times_ns)
     finally:
         executor.shutdown()
     dispatcher = DirectDispatcher()
@@ -151,10 +163,41 @@ def test_timer_firings_equal_the_executors(ros_context, make):
     other = make("timed_direct", dispatcher, parameter_overrides=_sim_time())
     clock2 = replay2.create_publisher(ClockMsg, "/clock", 10)
     try:
-        direct = _timer_firings(clock2, dispatcher, other, steps=15, step_ns=2_000_000)
+        direct = _timer_firings(clock2, dispatcher, other, 15, 2_000_000, times_ns)
     finally:
         dispatcher.close()
     assert by_executor == direct
+    if times_ns is not None:  # it went on firing after the jump, every 5 ms or so
+        assert sum(t < 1_000_000_000 for t in direct) >= 6
+
+
+def test_a_paused_node_keeps_its_newest_messages_and_a_removed_one_gets_none(make):
+    """As SIGSTOP: a paused node runs nothing and its subscription keeps the newest messages
+    of its depth, handled on resuming; a removed node (its process gone) receives nothing."""
+    dispatcher = DirectDispatcher()
+    talker = make("talker", dispatcher)
+    pub = talker.create_publisher(String, "chatter", RELIABLE)
+    got = {"paused": [], "removed": []}
+    paused = make("paused", dispatcher)
+    paused.create_subscription(String, "chatter", lambda m: got["paused"].append(m.data),
+                               QoSProfile(depth=3, reliability=ReliabilityPolicy.RELIABLE))
+    removed = make("removed", dispatcher)
+    removed.create_subscription(String, "chatter", lambda m: got["removed"].append(m.data),
+                                RELIABLE)
+    try:
+        dispatcher.pause_node(paused)
+        dispatcher.remove_node(removed)
+        for k in range(5):
+            pub.publish(String(data=str(k)))
+        dispatcher.spin_until_idle()
+        assert got == {"paused": [], "removed": []}
+        dispatcher.pause_node(paused, False)
+        dispatcher.spin_until_idle()
+        assert got == {"paused": ["2", "3", "4"], "removed": []}
+        with pytest.raises(ValueError, match="removed"):
+            dispatcher.pause_node(removed)
+    finally:
+        dispatcher.close()
 
 
 # ---------------------------------------------------------------------------------- messages

@@ -44,8 +44,8 @@ HANG_GUARD_S = 60.0  # only to fail instead of hanging (start-up on two busy cor
 def sim():
     graphs = []
 
-    def make(nodes=("dmp_node", "lwr_driver"), **dmp_params):
-        graph = stress.SimGraph(nodes=nodes,
+    def make(nodes=("dmp_node", "lwr_driver"), direct=True, **dmp_params):
+        graph = stress.SimGraph(nodes=nodes, direct=direct,
                                 overrides={"dmp_node": {"auto_start": False, **dmp_params}})
         graphs.append(graph)
         return graph

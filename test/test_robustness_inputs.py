@@ -42,7 +42,8 @@ MOTION_STEPS = 300  # 0.6 s of motion: the arm accelerates and moves fast
 
 
 def _graph(**dmp_params):
-    return stress.SimGraph(overrides={"dmp_node": {"auto_start": False, **dmp_params}})
+    return stress.SimGraph(overrides={"dmp_node": {"auto_start": False, **dmp_params}},
+                           direct=True)
 
 
 def _assert_clean(g) -> None:

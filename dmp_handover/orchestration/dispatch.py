@@ -18,7 +18,11 @@ an rclpy release changes it):
   (``use_sim_time``);
 - an executor's call of a timer moves its next due time on by one period, or by as many whole
   periods as bring it past now when it is late (rcl's ``rcl_timer_call``): the dispatcher does
-  the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`).
+  the same through ``timer_period_ns`` and ``reset`` (:func:`mark_called`);
+- a timer whose clock jumps back past its last call is next due one period from the new time
+  (rcl's time-jump callback of the timer, which compares with the last call time
+  ``rcl_timer_call`` keeps); the dispatcher's timers are moved by ``reset``, which does not
+  keep it, so on a ``/clock`` that goes back it resets them (:func:`after_jump_back`).
 
 Across nodes, rclpy's executor takes its nodes from a ``set`` (an order of object hashes, not
 of ``add_node`` calls): the dispatcher fixes one, the order of :meth:`DirectDispatcher.add_node`.
@@ -128,6 +132,21 @@ def mark_called(timer: Any) -> None:
         timer.timer_period_ns = period
 
 
+def after_jump_back(timers: Iterable[Any]) -> None:
+    """Put ``timers`` where rcl puts a timer whose clock jumped back past its last call: its
+    next call one period from now (rcl ``timer.c``, ``_rcl_timer_time_jump``; an executor calls
+    ``rcl_timer_call``, which keeps the last call time this rule compares with, the dispatcher
+    moves timers with ``reset``, which does not). A timer due further than a period ahead has
+    had its clock moved back past its last call; it is reset (next call one period from now)."""
+    for timer in timers:
+        try:
+            until = timer.time_until_next_call()
+            if until is not None and until > timer.timer_period_ns:
+                timer.reset()
+        except Exception:  # noqa: BLE001 - a destroyed timer (InvalidHandle)
+            continue
+
+
 class DirectDispatcher:
     """Run the callbacks of in-process nodes directly, without rclpy's executor or DDS.
 
@@ -209,8 +228,12 @@ class DirectDispatcher:
         self._simulated_timers: set[Any] = set()
         self._not_ready_at: dict[Any, int] = {}
         self._time_subscriptions: frozenset[Any] = frozenset()
+        # per time subscription: its node's timers, and the last /clock time it took (ns)
+        self._time_timers: dict[Any, tuple[Any, ...]] = {}
+        self._time_taken_ns: dict[Any, int] = {}
         self._reclassify = False
         self._closed = False
+        self._paused: set[Any] = set()
         self.callbacks_run = 0
         for node in nodes:
             self.add_node(node)
@@ -285,6 +308,26 @@ class DirectDispatcher:
         node.add_post_set_parameters_callback(self._on_parameters_set)
         self._rebuild()
 
+    def remove_node(self, node: Any) -> None:
+        """Stop dispatching ``node`` (as an executor's ``remove_node``): its callbacks no
+        longer run and its subscriptions no longer receive; its publishers still hand over."""
+        if node in self._nodes:
+            self._nodes.remove(node)
+            self._paused.discard(node)
+            node.remove_post_set_parameters_callback(self._on_parameters_set)
+            self._rebuild()
+
+    def pause_node(self, node: Any, paused: bool = True) -> None:
+        """Run none of ``node``'s callbacks (``paused``) or run them again, as SIGSTOP / SIGCONT
+        would: while paused its subscriptions still receive, each queue keeping its depth's
+        newest messages (what DDS keeps for a reader that does not take), and a timer due
+        meanwhile runs once on resuming, its next time moved past now (rcl's timer call)."""
+        if node not in self._nodes:
+            raise ValueError(f"pause_node: {node.get_name()} is not dispatched")
+        if paused != (node in self._paused):
+            (self._paused.add if paused else self._paused.discard)(node)
+            self._rebuild()
+
     # -- routing tables ---------------------------------------------------------------------
     def _rebuild(self) -> None:
         from rclpy.qos import HistoryPolicy, QoSCompatibility, qos_check_compatible
@@ -310,11 +353,14 @@ class DirectDispatcher:
                 queues[sub] = queue
                 subscriptions.append((sub, queue))
                 by_topic.setdefault(sub.topic_name, []).append(sub)
-            plan.append((tuple(node.timers), tuple(subscriptions)))
+            if node not in self._paused:  # a paused node receives, but nothing of it runs
+                plan.append((tuple(node.timers), tuple(subscriptions)))
         self._time_subscriptions = frozenset(
             sub for node in self._nodes for sub in node.subscriptions
             if isinstance(getattr(sub.callback, "__self__", None), TimeSource)
         )  # fmt: skip
+        self._time_timers = {sub: tuple(node.timers) for node in self._nodes
+                             for sub in node.subscriptions if sub in self._time_subscriptions}
         targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:
@@ -427,9 +473,14 @@ class DirectDispatcher:
                     generation != self._generation and self._queues.get(entity) is not queue
                 ):
                     continue  # emptied, or its subscription destroyed by an earlier callback
-                _run_callback(entity.callback, queue.popleft())
+                msg = queue.popleft()
+                _run_callback(entity.callback, msg)
                 if entity in time_subscriptions:
                     self._epoch += 1  # a node's clock moved: its timers may be due
+                    taken = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+                    if taken < self._time_taken_ns.get(entity, taken):
+                        after_jump_back(self._time_timers.get(entity, ()))
+                    self._time_taken_ns[entity] = taken
             else:  # a timer
                 try:
                     if not entity.is_ready():  # cancelled meanwhile

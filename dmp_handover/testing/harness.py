@@ -110,8 +110,7 @@ class SimHarness(_Endpoints):
         The graph configuration (default ``dmp_handover/data/graph.yaml``).
     direct : bool
         Run the callbacks with a :class:`~dmp_handover.orchestration.DirectDispatcher` (faster,
-        same order) instead of a ``SingleThreadedExecutor``; :meth:`remove_node` then needs
-        the executor.
+        same order) instead of a ``SingleThreadedExecutor``.
     raise_exceptions : bool
         Re-raise a callback's exception at once (tests) instead of only collecting it (stress).
     period_ns, start_ns : int
@@ -176,14 +175,17 @@ class SimHarness(_Endpoints):
             self._removed.discard(node)
         elif self.executor is not None:
             self.executor.remove_node(node)
+        else:
+            self.graph.dispatcher.remove_node(node)
         node.destroy_node()
 
     def pause_node(self, name: str, paused: bool = True) -> None:
-        """Stop (or resume) running the callbacks of node ``name``, as SIGSTOP / SIGCONT would
-        (executor only)."""
-        if self.executor is None:
-            raise RuntimeError("pause_node needs the executor (SimHarness(direct=False))")
+        """Stop (or resume) running the callbacks of node ``name``, as SIGSTOP / SIGCONT would:
+        its subscriptions keep their queues' newest messages meanwhile."""
         node = self.graph.nodes[name]
+        if self.executor is None:
+            self.graph.dispatcher.pause_node(node, paused)
+            return
         if paused and node not in self._removed:
             self.executor.remove_node(node)
             self._removed.add(node)

@@ -456,6 +456,9 @@ class SimGraph(SimHarness):
         Node name -> parameters (as :func:`build_graph`).
     raise_exceptions : bool
         Re-raise a callback's exception at once (tests) instead of only counting it (stress).
+    direct : bool
+        Run the callbacks with the direct dispatcher (same order as the executor, a few times
+        faster) instead of a ``SingleThreadedExecutor``.
     """
 
     def __init__(
@@ -463,6 +466,7 @@ class SimGraph(SimHarness):
         nodes: Iterable[str] = ("dmp_node", "lwr_driver"),
         overrides: Mapping[str, Mapping[str, Any]] | None = None,
         raise_exceptions: bool = True,
+        direct: bool = False,
     ) -> None:
         from rclpy.qos import qos_profile_sensor_data
         from sensor_msgs.msg import JointState
@@ -472,7 +476,7 @@ class SimGraph(SimHarness):
         from dmp_handover.kinematics import LwrKinematics
 
         super().__init__(nodes=nodes, overrides=overrides, raise_exceptions=raise_exceptions,
-                         period_ns=PERIOD_NS, start_ns=START_NS)  # fmt: skip
+                         period_ns=PERIOD_NS, start_ns=START_NS, direct=direct)  # fmt: skip
         try:
             self.kinematics = LwrKinematics()
             self.monitor = make_monitor(self.kinematics)
@@ -484,8 +488,9 @@ class SimGraph(SimHarness):
             self.publisher("body_tracking_data", MarkerArray, qos_profile_sensor_data)
             self.subscribe("lwr/joint_trajectory", JointTrajectory, self._on_setpoint)
             self.subscribe("joint_states", JointState, self._on_joint_state)
-            self.start_client = self.trigger_client("dmp/start")
-            self.reset_client = self.trigger_client("dmp/reset")
+            # dispatched directly, a service is called by its name
+            self.start_client = "dmp/start" if direct else self.trigger_client("dmp/start")
+            self.reset_client = "dmp/reset" if direct else self.trigger_client("dmp/reset")
             self.start(self._clients())
         except BaseException:
             self.shutdown()
