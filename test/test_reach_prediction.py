@@ -128,6 +128,23 @@ def test_causal_a_cut_recording_gives_the_same_estimates_up_to_the_cut():
                 assert u == v or (isinstance(u, float) and math.isnan(u) and math.isnan(v))
 
 
+def test_an_estimate_does_not_depend_on_how_often_it_was_refitted():
+    """The refit keeps the coarse grid's sums from one fit of a movement to the next and only
+    adds the new samples: refitting at every sample gives, at the end, the estimate of a
+    predictor that fits once there (round-off aside)."""
+    x = noisy(lognormal_reach(T))
+    end = int(1.3 * 200)  # late in the reach (t0 0.4 s, 1.1 s long): a confident fit
+    often = feed(ReachPredictor(config=ReachPredictorConfig(refit_period_s=0.005)),
+                 T[:end], x[:end])[-1]
+    # refits at the first sample (too early to fit) and at the last one
+    once = feed(ReachPredictor(config=ReachPredictorConfig(refit_period_s=T[end - 1])),
+                T[:end], x[:end])[-1]
+    assert often.reason == once.reason == "fit"
+    np.testing.assert_allclose(often.endpoint, once.endpoint, rtol=0, atol=1e-9)
+    assert often.arrival_time == pytest.approx(once.arrival_time, abs=1e-9)
+    assert often.confidence == pytest.approx(once.confidence, abs=1e-9)
+
+
 def test_time_going_back_restarts():
     predictor = ReachPredictor()
     feed(predictor, T, minimum_jerk_reach(T))

@@ -77,6 +77,7 @@ is vectorised (about 400 grid cells over at most ``window_s`` of samples).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -267,6 +268,7 @@ class ReachPredictor:
         # duration, confidence, reason): set at each refit
         self._part: tuple = (None, math.nan, inf, math.inf, math.nan, math.nan, 0.0, "rest")
         self._latest: ReachEstimate | None = None
+        self._coarse = _CoarseSums()
 
     @property
     def estimate(self) -> ReachEstimate | None:
@@ -353,7 +355,7 @@ class ReachPredictor:
         # moving at the first stored sample: the reach began before it (t0 well before)
         # the samples at rest just before the movement are data too: they pin its start
         before = int(np.searchsorted(t, t[start] - REST_CONTEXT_S, side="left"))
-        fit = _fit_reach(t[before:], x[before:], float(t[start]), cfg)
+        fit = _fit_reach(t[before:], x[before:], float(t[start]), cfg, self._coarse)
         spread = float(np.linalg.norm(fit.endpoint_std))
         confidence = min(1.0, max(0.0, (cfg.max_std_m - spread)
                                   / (cfg.max_std_m - cfg.good_std_m)))
@@ -454,14 +456,28 @@ def _arrival_fraction(remaining: Array, duration: Array, shape: Array, kind: str
     return duration * np.exp(shape * (ndtri(1.0 - remaining) - 2.0))
 
 
-def _fit_reach(
-    t: Array, x: Array, t_first: float, cfg: ReachPredictorConfig
-) -> _Fit:
-    """Variable-projection fit of the reach profile (module docstring)."""
-    kind = cfg.profile
-    rel = t - t_first
-    n = len(t)
-    log_tmin, log_tmax = math.log(cfg.min_duration_s), math.log(cfg.max_duration_s)
+class _CoarseSums:
+    """The coarse grid's sums over the samples of the current movement, kept between refits.
+
+    A refit adds the samples stored since the last one: the sums of the profile (``s1``), its
+    square (``s2``) and its product with the hand (``sy``) over the samples of the fit, for
+    every coarse cell. They depend on the samples and the movement's first moving sample only
+    (the profile is a function of the time since it), so while that and the fit's first sample
+    stay, only the new samples' columns are computed: the coarse grid was most of a refit's
+    cost. A new movement start or a window that dropped samples starts the sums again.
+    """
+
+    def __init__(self) -> None:
+        self.key: tuple[float, float] | None = None  # (t_first, time of the fit's first sample)
+        self.count = 0  # samples summed
+        self.s1 = self.s2 = self.sy = np.empty(0)
+
+
+@functools.lru_cache(maxsize=4)
+def _coarse_grid(kind: str, min_duration_s: float, max_duration_s: float) -> tuple[Array, ...]:
+    """The coarse grid's cells (3, G), its cell size, lower and upper bounds per axis, and the
+    27 neighbour offsets of a refinement (read-only arrays, shared by every fit)."""
+    log_tmin, log_tmax = math.log(min_duration_s), math.log(max_duration_s)
     # t0 = t_first - a T, t_first the first moving sample: a reach seen from its start (a
     # ~ 0.05-0.3: the speed crosses the rest threshold after t0) or already under way at the
     # first sample (a up to 0.6); the rest samples before t_first, when there are any, rule out
@@ -475,17 +491,38 @@ def _fit_reach(
     lows = np.array([log_tmin, -0.05, shapes[0]])
     highs = np.array([log_tmax, a_max, shapes[-1]])
     grid = np.stack([g.ravel() for g in np.meshgrid(log_t, a, shapes, indexing="ij")])
+    offsets = np.stack([g.ravel() for g in np.meshgrid(*([np.arange(-1.0, 2.0)] * 3),
+                                                        indexing="ij")])
+    for array in (grid, steps, lows, highs, offsets):
+        array.flags.writeable = False
+    return grid, steps, lows, highs, offsets
+
+
+def _fit_reach(
+    t: Array, x: Array, t_first: float, cfg: ReachPredictorConfig,
+    coarse_sums: _CoarseSums | None = None,
+) -> _Fit:
+    """Variable-projection fit of the reach profile (module docstring); ``coarse_sums`` keeps
+    the coarse grid's sums from the last fit of the same movement (:class:`_CoarseSums`)."""
+    kind = cfg.profile
+    rel = t - t_first
+    n = len(t)
+    grid, steps, lows, highs, offsets = _coarse_grid(kind, cfg.min_duration_s,
+                                                     cfg.max_duration_s)  # fmt: skip
     y_sum = x.sum(axis=0)
     yy = float(np.sum(x * x))
     eff = max(1.0, (t[-1] - t[0]) / cfg.correlation_s)
     sigma2_floor = x.shape[1] * cfg.noise_m**2
 
-    def evaluate(cells: Array) -> tuple[Array, Array, Array]:
+    def sums(cells: Array, duration: Array, k: int) -> tuple[Array, Array, Array]:
+        """The sums of the cells' profiles over the samples from ``k`` on."""
+        m = _profile(rel[k:], -cells[1] * duration, duration, cells[2], kind)  # (G, n - k)
+        return m.sum(axis=1), np.einsum("gi,gi->g", m, m), m @ x[k:]
+
+    def evaluate(cells: Array, summed: tuple[Array, Array, Array] | None = None
+                 ) -> tuple[Array, Array, Array]:  # fmt: skip
         duration = np.exp(cells[0])
-        m = _profile(rel, -cells[1] * duration, duration, cells[2], kind)  # (G, n)
-        s1 = m.sum(axis=1)
-        s2 = np.einsum("gi,gi->g", m, m)
-        sy = m @ x  # (G, d)
+        s1, s2, sy = sums(cells, duration, 0) if summed is None else summed
         det = n * s2 - s1 * s1
         ok = det > 1e-9 * n * n
         det = np.where(ok, det, 1.0)
@@ -501,12 +538,25 @@ def _fit_reach(
         rss = np.where(ok, np.maximum(rss, 0.0), np.inf)
         return rss, a0, b
 
+    summed = None
+    if coarse_sums is not None:
+        key = (float(t_first), float(t[0]))
+        if coarse_sums.key != key or not coarse_sums.count <= n:
+            coarse_sums.key, coarse_sums.count = key, 0
+            zeros = np.zeros(grid.shape[1])
+            coarse_sums.s1, coarse_sums.s2 = zeros, zeros.copy()
+            coarse_sums.sy = np.zeros((grid.shape[1], x.shape[1]))
+        if coarse_sums.count < n:
+            s1, s2, sy = sums(grid, np.exp(grid[0]), coarse_sums.count)
+            coarse_sums.s1 = coarse_sums.s1 + s1
+            coarse_sums.s2 = coarse_sums.s2 + s2
+            coarse_sums.sy = coarse_sums.sy + sy
+            coarse_sums.count = n
+        summed = (coarse_sums.s1, coarse_sums.s2, coarse_sums.sy)
     cells = grid
-    rss, a0, b = evaluate(cells)
+    rss, a0, b = evaluate(cells, summed)
     coarse = len(rss)
     all_cells, all_rss, all_a0, all_b = [cells], [rss], [a0], [b]
-    offsets = np.stack([g.ravel() for g in np.meshgrid(*([np.arange(-1.0, 2.0)] * 3),
-                                                        indexing="ij")])
     for keep in REFINE_AROUND:  # refine around the best cells (log-prior included)
         sigma2 = max(sigma2_floor, float(np.min(rss)) / n)
         score = _log_posterior(rss, cells[0], cfg, eff, n, sigma2)
