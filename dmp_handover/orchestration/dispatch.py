@@ -138,12 +138,14 @@ def after_jump_back(timers: Iterable[Any]) -> None:
     ``rcl_timer_call``, which keeps the last call time this rule compares with, the dispatcher
     moves timers with ``reset``, which does not). A timer due further than a period ahead has
     had its clock moved back past its last call; it is reset (next call one period from now)."""
+    from rclpy.exceptions import InvalidHandle
+
     for timer in timers:
         try:
-            until = timer.time_until_next_call()
+            until = timer.time_until_next_call()  # None: cancelled
             if until is not None and until > timer.timer_period_ns:
                 timer.reset()
-        except Exception:  # noqa: BLE001 - a destroyed timer (InvalidHandle)
+        except InvalidHandle:  # destroyed
             continue
 
 
