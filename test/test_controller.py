@@ -502,8 +502,9 @@ def test_the_preview_is_where_the_controller_sends_the_arm_if_no_new_hand_comes(
                                                                                kinematics):
     """With the hand still (every new sample says what the preview assumed), each setpoint's
     preview points are the setpoints the controller sends at those times: their tool within
-    0.1 mm (the preview's IK takes two iterations over a 50 ms step, whose residual is the
-    square of one's, about 1e-5 m, where the loop takes one per 2 ms). The points lie every
+    0.1 mm (the preview's IK takes one iteration over a 50 ms step from the loop's solution
+    moved on by the path's slope, which leaves the path's curvature, under 0.1 mm, where the
+    loop takes one per 2 ms: PREVIEW_IK_ITERATIONS). The points lie every
     50 ms of the motion's time, in (stamp, stamp + 0.225 s], and respect the envelope's joint
     range and speed limit from one point to the next. There are preview_s / preview_step_s of
     them when computed (the first half a step to a step and a half ahead), fewer as the ticks

@@ -41,7 +41,6 @@ pytestmark = pytest.mark.ros
 PERIOD_NS = 2_000_000  # 500 Hz, the default rate
 PERIOD_S = PERIOD_NS * 1e-9
 T0_NS = 100 * 1_000_000_000  # simulated time at the start of each test
-DEMO_TAU_S = 1.0
 START_HAND = np.array([0.65, 0.05, -0.3])  # a handover target in lwr_base, in the workspace
 
 
@@ -51,17 +50,10 @@ def kinematics() -> LwrKinematics:
 
 
 @pytest.fixture(scope="module")
-def dmp_file(tmp_path_factory) -> str:
-    """A 3-D decoupled DMP (with kv = D) learned from a minimum-jerk reach in lwr_base."""
-    t = np.linspace(0.0, DEMO_TAU_S, 201)
-    u = t / DEMO_TAU_S
-    s = 10 * u**3 - 15 * u**4 + 6 * u**5
-    x0, goal = np.array([0.3, 0.0, -0.5]), np.array([0.6, 0.05, -0.3])
-    y = x0 + np.outer(s, goal - x0) + np.outer(np.sin(np.pi * u), [0.0, 0.04, 0.06])
-    dmp = DMP.learn(t, y, formulation="decoupled", K=150.0, mu=0.7, sigma=0.05,
-                    kv=2.0 * np.sqrt(150.0))  # fmt: skip
+def dmp_file(tmp_path_factory, reach_dmp) -> str:
+    """The 1 s minimum-jerk reach DMP of conftest (``reach_dmp``, kv = D) as a file."""
     path = tmp_path_factory.mktemp("dmp") / "dmp.yaml"
-    dmp.save(path)
+    reach_dmp.save(path)
     return str(path)
 
 

@@ -220,17 +220,18 @@ def test_pair_evaluation_on_the_bundled_real_bags(real, tmp_path):
 
 
 def test_the_recorded_taker_scores_as_a_human_taker(real):
-    """The speed ratio gives the taker's own path (de-noised as its reference is) the human's
-    value, 1: on these recordings the taker's peak speed is in its approach, not in its
-    retreat with the object after the exchange (which the whole run includes)."""
+    """The speed ratio compares like with like: the recorded taker's own approach, de-noised as
+    the metric de-noises its reference, scores exactly 1: a reference peak taken over another
+    window or with another smoother would not."""
     demo, others = real
     for path in (demo, *others[:3]):
         trial = evaluate.load_trial(path)
         smooth = learn.low_pass(trial.t_receiver, trial.receiver)  # as the trial's reference
-        inside = (trial.t_receiver >= trial.onset_time) & (trial.t_receiver <= trial.end_time)
-        own = evaluate.DrivenPath(trial.t_receiver[inside], smooth[inside])
+        approach = (trial.t_receiver >= trial.onset_time) & (
+            trial.t_receiver <= trial.exchange_time)
+        own = evaluate.DrivenPath(trial.t_receiver[approach], smooth[approach])
         scores = evaluate.score(trial, own)
-        assert scores.peak_speed_ratio == pytest.approx(1.0, abs=0.02), path.name
+        assert scores.peak_speed_ratio == pytest.approx(1.0, abs=1e-12), path.name
 
 
 def test_evaluate_mu_sets_when_every_dmp_turns_to_the_goal(real, tmp_path, capsys):

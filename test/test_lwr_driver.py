@@ -240,7 +240,7 @@ def test_tracks_a_ramp_with_velocity_feedforward(rig):
 def _streamed_ramp(r, q0, rate, seconds, preview_s=0.0):
     """Stream the ramp q0 + rate t as dmp_node does (a state each 2 ms cycle, held 10 ms) for
     ``seconds``; the last message also carries the ramp's next ``preview_s`` every 50 ms as a
-    preview (positions only). Returns the last message's stamp (ns)."""
+    preview (positions only). Returns the last message's stamp and the first's (ns)."""
     start_ns = r.now_ns
     for _ in range(round(seconds / 0.002)):
         t = (r.now_ns - start_ns) * 1e-9

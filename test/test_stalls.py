@@ -105,12 +105,12 @@ def test_the_stress_monitor_flags_a_preview_beyond_a_limit(kinematics):
     step = np.zeros(7)
     step[1] = 0.9 * limits.velocity[1] * 0.05  # 90 % of A2's speed limit over 50 ms
     good = [(50_000_000, q + step), (100_000_000, q + 2 * step)]
-    assert monitor.check_preview(0, good) and monitor.violations == 0
-    assert not monitor.check_preview(0, [(50_000_000, q + step), (60_000_000, q + 2 * step)])
+    assert monitor.check_preview(good) and monitor.violations == 0
+    assert not monitor.check_preview([(50_000_000, q + step), (60_000_000, q + 2 * step)])
     assert monitor.kinds["preview_joint_speed"] == 1
     outside = q.copy()
     outside[0] = limits.upper[0] + 0.1
-    assert not monitor.check_preview(0, [(50_000_000, outside)])
+    assert not monitor.check_preview([(50_000_000, outside)])
     assert monitor.kinds["preview_joint_range"] == 1
-    assert not monitor.check_preview(0, [(50_000_000, q), (50_000_000, q)])
+    assert not monitor.check_preview([(50_000_000, q), (50_000_000, q)])
     assert monitor.kinds["preview_time"] == 1

@@ -83,12 +83,12 @@ def prediction_errors(trials):
 #: not hold.
 EARLY_MU = 0.4
 BOUND_ROWS = (
-    "decoupled_kv (the paper, mu 0.7)",
-    "decoupled_kv, mu 0.4",
+    f"decoupled_kv (the paper, mu {DEFAULT_SETTINGS.mu:g})",
+    f"decoupled_kv, mu {EARLY_MU:g}",
     "oracle goal",
     "oracle tau",
     "oracle goal + tau",
-    "oracle goal + tau, mu 0.4",
+    f"oracle goal + tau, mu {EARLY_MU:g}",
     "oracle minimum jerk to the giver's exchange point + offset",
     "oracle minimum jerk to the taker's exchange point",
 )

@@ -24,6 +24,7 @@ import numpy as np
 
 from dmp_handover.control import ControllerConfig, HandoverController
 from dmp_handover.kinematics.mock_lwr import JointCommand, JointDynamics, stream_setpoint
+from dmp_handover.perception.reach_prediction import minimum_jerk
 
 #: lwr_driver's defaults in the live graph (docs/ros_graph.md): a 2 ms cycle, its state every
 #: 10 ms, a 10 Hz critically damped joint response, twice the planning acceleration limit.
@@ -159,8 +160,7 @@ def reach_hand(a: Sequence[float] = (0.75, 0.25, -0.35), b: Sequence[float] = (0
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
 
     def hand(t: float) -> np.ndarray:
-        u = min(max((t - start_s) / duration_s, 0.0), 1.0)
-        return a + (10 * u**3 - 15 * u**4 + 6 * u**5) * (b - a)
+        return a + float(minimum_jerk((t - start_s) / duration_s)) * (b - a)
 
     return hand
 

@@ -363,6 +363,8 @@ class DirectDispatcher:
         )  # fmt: skip
         self._time_timers = {sub: tuple(node.timers) for node in self._nodes
                              for sub in node.subscriptions if sub in self._time_subscriptions}
+        self._time_taken_ns = {sub: ns for sub, ns in self._time_taken_ns.items()
+                               if sub in self._time_subscriptions}  # of nodes still here
         targets: dict[Any, tuple[tuple[deque, bool, type, bool, Any], ...]] = {}
         for node in self._nodes:
             for pub in node.publishers:

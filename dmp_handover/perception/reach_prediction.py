@@ -541,7 +541,7 @@ def _fit_reach(
     summed = None
     if coarse_sums is not None:
         key = (float(t_first), float(t[0]))
-        if coarse_sums.key != key or not coarse_sums.count <= n:
+        if coarse_sums.key != key or coarse_sums.count > n:
             coarse_sums.key, coarse_sums.count = key, 0
             zeros = np.zeros(grid.shape[1])
             coarse_sums.s1, coarse_sums.s2 = zeros, zeros.copy()

@@ -264,9 +264,9 @@ class SetpointMonitor:
         peak["tool_speed"] = max(peak["tool_speed"], float(np.linalg.norm(tool - prev_tool))
                                  / (float(self.limits.max_tool_speed) * dt1))
 
-    def check_preview(self, stamp_ns: int, points: list[tuple[int, Iterable[float]]]) -> bool:
+    def check_preview(self, points: list[tuple[int, Iterable[float]]]) -> bool:
         """Check a setpoint's preview: ``points`` (time_from_start ns, positions) after the
-        setpoint stamped ``stamp_ns``. Each point within the joint range and the workspace,
+        setpoint. Each point within the joint range and the workspace,
         their times increasing, and from point to point the joint and tool speeds within the
         limits on their times (the first is judged by the driver's dynamics: it follows it
         from where the setpoint's hold led). True if so (else counted, kinds ``preview_*``)."""
@@ -288,10 +288,10 @@ class SetpointMonitor:
                     self._fail("preview_time", f"time_from_start {offset_ns} ns after "
                                f"{previous[0]} ns")  # fmt: skip
                     return False
-                speed = np.abs(q - previous[1]) / dt
-                if np.any(np.abs(q - previous[1]) > _bound(self._vmax * dt)):
+                step = np.abs(q - previous[1])
+                if np.any(step > _bound(self._vmax * dt)):
                     self._fail("preview_joint_speed",
-                               f"{np.round(speed, 3).tolist()} rad/s at +{offset_ns} ns")
+                               f"{np.round(step / dt, 3).tolist()} rad/s at +{offset_ns} ns")
                 if float(np.linalg.norm(tool - previous[2])) > _bound(
                         float(self.limits.max_tool_speed) * dt):
                     self._fail("preview_tool_speed", f"at +{offset_ns} ns")
@@ -528,12 +528,11 @@ class SimGraph(SimHarness):
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         self.monitor.check(point.positions, point.velocities, stamp_ns)
         if preview:
-            self.monitor.check_preview(stamp_ns, [
+            self.monitor.check_preview([
                 (p.time_from_start.sec * 1_000_000_000 + p.time_from_start.nanosec, p.positions)
                 for p in preview])  # fmt: skip
         if self.keep_setpoints:
-            self.setpoints.append((stamp.sec * 1_000_000_000 + stamp.nanosec,
-                                   np.array(point.positions)))  # fmt: skip
+            self.setpoints.append((stamp_ns, np.array(point.positions)))
             self.setpoint_velocities.append(np.array(point.velocities))
 
     def _on_joint_state(self, msg: Any) -> None:
