@@ -92,6 +92,13 @@ class Rig:
         self._spin_until(arrived, f"the driver's state at {t_ns} ns")
         return next(s for s in reversed(self.states) if _stamp(s) == t_ns)
 
+    def tick_clock(self, t_ns: int) -> None:
+        """Publish /clock = t_ns and wait until the driver's clock reads it (whether or not it
+        publishes a state then)."""
+        self.publish_clock(t_ns)
+        self._spin_until(lambda: self.driver.get_clock().now().nanoseconds == t_ns,
+                         f"the driver's clock at {t_ns} ns")  # fmt: skip
+
     def advance(self, duration_s: float, step_s: float) -> list[JointState]:
         """Step /clock by step_s until duration_s has passed; the states published meanwhile."""
         first = len(self.states)
@@ -174,6 +181,34 @@ def test_state_period_publishes_the_state_at_most_that_often(rig):
     r.set_clock(start + 100_000_000)
     stamps = [_stamp(s) - start for s in r.states[before:]]
     assert stamps == [k * 10_000_000 for k in range(1, 11)]
+
+
+def test_a_timer_every_state_period_moves_the_arm_as_one_every_cycle(rig):
+    """state_period 10 ms on a 2 ms cycle: the timer fires every fifth cycle, and each command
+    first integrates the cycles up to its receipt under the command it replaces. The arm's
+    states are those of a driver whose timer runs every cycle, to the bit: the same cycles
+    under the same commands (a stream of setpoints accelerating along a sine, one per cycle)."""
+    q0 = KIN.ready_posture()
+    direction = np.array([0.15, 0.2, 0.0, 0.1, 0.1, 0.2, 0.0])  # rad
+    omega = 2 * math.pi * 1.5
+    states = {}
+    for state_period in (0.0, 0.01):
+        r = rig(cycle_period=0.002, state_period=state_period)
+        start = r.now_ns
+        for k in range(100):  # 0.2 s
+            t = k * 0.002
+            q = q0 + direction * math.sin(omega * t)
+            v = direction * omega * math.cos(omega * t)
+            r.send(_trajectory([q], times_s=[0.01], velocities=v, stamp_ns=r.now_ns))
+            r.tick_clock(r.now_ns + _ns(0.002))
+        for end in (0.21, 0.22):  # the last commands followed to their end
+            r.set_clock(start + _ns(end))
+        states[state_period] = {_stamp(s) - start: _q(s) for s in r.states}
+    every_state = states[0.01]
+    assert sorted(every_state) == [k * 10_000_000 for k in range(23)]
+    assert np.max(np.abs(every_state[200_000_000] - q0)) > 0.1  # the arm moved
+    for stamp, q in every_state.items():
+        np.testing.assert_array_equal(q, states[0.0][stamp], err_msg=f"at {stamp} ns")
 
 
 def test_default_initial_posture_is_the_ready_posture(rig):

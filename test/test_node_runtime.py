@@ -55,3 +55,47 @@ def test_rate_monitor_keeps_the_latest_periods_in_a_fixed_ring():
     assert stats["rate_node_clock_hz"] == pytest.approx((len(times) - 1) / (times[-1] - times[0]))
     rate.reset()
     assert rate.statistics()["cycles"] == 0 and rate.statistics()["period_max_s"] == 0.0
+
+
+def _burn(seconds: float) -> None:
+    """Spend ``seconds`` of this thread's CPU time."""
+    deadline = time.thread_time() + seconds
+    while time.thread_time() < deadline:
+        pass
+
+
+def test_cpu_ledger_puts_each_piece_of_work_under_its_name():
+    """The loop's CPU per cycle in the rate summary: what a lap measured is its piece of work,
+    what no lap measured is the executor's, and CPU burnt on another thread is the other
+    threads'. Thread CPU clocks count in scheduler ticks at worst (10 ms)."""
+    import threading
+
+    from dmp_handover.control import CpuLedger
+
+    tick = 0.01
+    ledger = CpuLedger()
+    ledger.start()
+    _burn(0.05)
+    ledger.lap("DMP and IK")
+    _burn(0.03)  # unmarked: the executor's
+    ledger.start()
+    _burn(0.02)
+    ledger.lap("publishing")
+    worker = threading.Thread(target=_burn, args=(0.05,))
+    worker.start()
+    worker.join()
+    totals = ledger.totals_s()
+    assert totals["DMP and IK"] == pytest.approx(0.05, abs=tick)
+    assert totals["publishing"] == pytest.approx(0.02, abs=tick)
+    assert totals["executor"] == pytest.approx(0.03, abs=tick)
+    assert totals["other threads"] >= 0.05 - tick
+    assert totals.get("waiting for a CPU", 0.0) >= 0.0
+    line = ledger.per_cycle_summary(10)  # per cycle, largest first, in microseconds
+    assert line.startswith("CPU per cycle (us): ")
+    names = [part.rsplit(" ", 1)[0] for part in line.removeprefix("CPU per cycle (us): ")
+             .split(", ")]  # fmt: skip
+    assert names[0] in ("DMP and IK", "other threads")
+    assert f"publishing {totals['publishing'] * 1e5:.0f}" in line
+    ledger.reset()
+    assert ledger.totals_s()["executor"] < tick
+    assert "DMP and IK" not in ledger.totals_s()

@@ -78,6 +78,39 @@ def test_process_commands_run_at_the_configured_niceness_when_allowed(tmp_path):
     assert node_parameters("dmp_node", cfg["nodes"]["dmp_node"], True, None)["use_sim_time"]
 
 
+def test_cpu_accounting_counts_this_process_and_the_whole_machine():
+    """The real-time table's CPU columns (Linux): while this process burns 0.3 s of CPU, its
+    CPU time grows by that, the machine's busy time by at least that, and busy + idle + steal
+    by the wall time on every CPU; the time spent waiting for a CPU never goes back. Each
+    figure is counted in clock ticks: one tick per CPU either side."""
+    import os
+
+    from dmp_handover.orchestration.processes import (
+        machine_cpu_seconds,
+        process_cpu_seconds,
+        process_wait_seconds,
+    )
+
+    pid, cpus, tick = os.getpid(), os.cpu_count(), 1.0 / os.sysconf("SC_CLK_TCK")
+
+    def sample():
+        return (process_cpu_seconds(pid), machine_cpu_seconds(), process_wait_seconds(pid),
+                time.monotonic())  # fmt: skip
+
+    cpu0, machine0, wait0, t0 = sample()
+    deadline = time.process_time() + 0.3
+    while time.process_time() < deadline:
+        pass
+    cpu1, machine1, wait1, t1 = sample()
+    slack = 2 * cpus * tick
+    assert cpu1 - cpu0 >= 0.3 - 2 * tick
+    assert machine1["busy"] - machine0["busy"] >= cpu1 - cpu0 - slack
+    total = sum(machine1[k] - machine0[k] for k in ("busy", "idle", "steal"))
+    assert total == pytest.approx((t1 - t0) * cpus, abs=slack + 0.01 * cpus)
+    assert 0.0 <= wait0 <= wait1
+    assert process_wait_seconds(2**22 + 12345) is None  # no such process
+
+
 def test_parameters_come_from_files_then_config_then_overrides(tmp_path):
     params = tmp_path / "p.yaml"
     params.write_text(yaml.safe_dump({

@@ -25,6 +25,7 @@ def main() -> int:
         CLOCKS,
         PREVIEWS,
         START_MODES,
+        format_cycle_table,
         format_table,
         run_comparison,
     )
@@ -47,6 +48,8 @@ def main() -> int:
     report = run_comparison(args.bags or None, starts, workdir=args.workdir, clocks=clocks,
                             previews=previews)
     print(format_table(report))
+    print()
+    print(format_cycle_table(report))
     if args.json:
         args.json.write_text(json.dumps(report, indent=2, default=str))
     return 0 if all(r["agrees"] for r in report["rows"]) else 1

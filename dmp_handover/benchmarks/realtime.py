@@ -13,7 +13,9 @@ and start mode (``receiver_onset``: ``dmp/start`` called at the recorded receive
 - the motion's start (the first setpoint's stamp; with ``auto`` the onset detected live),
   within :data:`START_TOLERANCE_S`;
 
-and reports the real-time run's control rate, its late cycles and each node's CPU share.
+and reports the real-time run's control rate, its late cycles, each node's CPU share and the
+time its threads spent runnable but waiting for a CPU, and the machine's CPU time over the
+run: busy, stolen by the hypervisor (a virtual machine's CPUs are shared) and idle.
 ``python tools/bench_realtime.py`` prints the table (``docs/performance.md``). The real-time
 figures depend on the machine and its load: the table says the load it was measured at.
 """
@@ -188,33 +190,79 @@ def format_table(report: dict[str, Any]) -> str:
         f"{START_TOLERANCE_S * 1e3:g} ms.",
         "",
         "| recording | start | rt clock | preview | final error det / rt (cm) | time to goal det "
-        "/ rt (s) | start det / rt (s) | rt rate (Hz), late | CPU share (of a core) | agrees |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "/ rt (s) | start det / rt (s) | rt rate (Hz), late | CPU share (of a core), + waiting "
+        "for one | machine: busy / steal / idle (cores) | agrees |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in report["rows"]:
         det, rt = row["deterministic"], row["realtime"]
         name = (f"{Path(row['bag']).name} | {row['start']} | {row.get('clock', 'system')} | "
                 f"{row.get('preview', 'on')}")
         if det is None:
-            lines.append(f"| {name} | - | - | - | - | - | "
+            lines.append(f"| {name} | - | - | - | - | - | - | "
                          f"no: {row['error'][:80]} |")  # fmt: skip
             continue
         if rt is None:
             lines.append(
                 f"| {name} | {_cm(det['final_error_m'])} / - | "
-                f"{_s(det['time_to_goal_s'])} / - | {_s(det['motion_start_s'])} / - | - | - | "
+                f"{_s(det['time_to_goal_s'])} / - | {_s(det['motion_start_s'])} / - | - | - | - | "
                 f"no: {row['error'][:80]} |"
             )
             continue
         late = rt["dmp_late_cycles"] / max(1, rt["dmp_cycles"])
-        cpu = ", ".join(f"{k} {v:.0%}" for k, v in sorted(rt.get("cpu_share", {}).items()))
+        waits = rt.get("cpu_wait_share", {})
+        cpu = ", ".join(f"{k} {v:.0%}" + (f" +{waits[k]:.0%}" if k in waits else "")
+                        for k, v in sorted(rt.get("cpu_share", {}).items()))  # fmt: skip
+        machine = rt.get("machine_share")
+        machine = ("-" if machine is None else
+                   f"{machine['busy']:.2f} / {machine['steal']:.2f} / {machine['idle']:.2f}")
         lines.append(
             f"| {name} | {_cm(det['final_error_m'])} / "
             f"{_cm(rt['final_error_m'])} | {_s(det['time_to_goal_s'])} / "
             f"{_s(rt['time_to_goal_s'])} | {_s(det['motion_start_s'])} / "
             f"{_s(rt['motion_start_s'])} | {rt['dmp_rate_hz']:.0f}, {late:.1%} | {cpu} | "
+            f"{machine} | "
             f"{'yes' if row['agrees'] else 'no'} |"
         )
     agreed = sum(r["agrees"] for r in report["rows"])
     lines += ["", f"{agreed} of {len(report['rows'])} runs agree within the tolerances."]
     return "\n".join(lines)
+
+
+#: The columns of :func:`format_cycle_table`: dmp_node's CPU per cycle by what it went to.
+CYCLE_PARTS = ("DMP and IK", "envelope", "preview", "rest of the tick", "publishing",
+               "joint_states", "human/hand", "executor", "other threads")  # fmt: skip
+
+
+def format_cycle_table(report: dict[str, Any]) -> str:
+    """Where dmp_node's control cycle went in each real-time run, as a Markdown table: CPU per
+    cycle (us) of the loop thread by piece of work (the controller's tick: the DMP step and the
+    IK, the safety envelope, the preview, the rest of the tick; the node: publishing, the
+    subscriptions), the rest of that thread (the executor), the process's other threads (the
+    middleware's), their sum, and the time the loop thread waited for a CPU while it had work.
+    The last column is the sum times the rate held: the cores the process used. A slower loop
+    does more per cycle (the IK catches up along the DMP's path in steps of the nominal
+    period), so a cycle's cost at 500 Hz is not these columns'."""
+    lines = [
+        "dmp_node's control cycle in the real-time runs: CPU per cycle (us) from its log "
+        "(CpuLedger, over the motion).",
+        "",
+        "| recording | start | rate (Hz) | " + " | ".join(CYCLE_PARTS)
+        + " | CPU in all | waiting for a CPU | cores (CPU in all x rate) |",
+        "|---|---|---|" + "---|" * (len(CYCLE_PARTS) + 3),
+    ]
+    for row in report["rows"]:
+        rt = row.get("realtime") or {}
+        parts = rt.get("dmp_cpu_per_cycle_us")
+        if not parts:
+            continue
+        total = sum(parts.get(name, 0.0) for name in CYCLE_PARTS)
+        waiting = parts.get("waiting for a CPU")
+        lines.append(
+            f"| {Path(row['bag']).name} | {row['start']} | {rt['dmp_rate_hz']:.0f} | "
+            + " | ".join(f"{parts.get(name, 0.0):.0f}" for name in CYCLE_PARTS)
+            + f" | {total:.0f} | {'-' if waiting is None else f'{waiting:.0f}'} | "
+            f"{total * rt['dmp_rate_hz'] * 1e-6:.2f} |"
+        )
+    return "\n".join(lines)
+

@@ -51,7 +51,7 @@ from dmp_handover.control.motion_clock import (
     grid_period,
     motion_path,
 )
-from dmp_handover.control.rate import RateMonitor
+from dmp_handover.control.rate import CpuLedger, RateMonitor
 
 __all__ = [
     "DMP_PARAMETERS",
@@ -67,6 +67,7 @@ __all__ = [
     "ClockedMotion",
     "ControllerConfig",
     "Coupling",
+    "CpuLedger",
     "Event",
     "GoalEstimate",
     "GoalHistory",

@@ -760,7 +760,8 @@ class HandoverController:
         return True, message
 
     def rate_summary(self) -> str | None:
-        """One line on the rate the loop held since the motion started (None: no cycles)."""
+        """One line on the rate the loop held since the motion started and where its CPU time
+        went, per cycle (None: no cycles)."""
         stats = self.rate.statistics()
         if stats["cycles"] <= 1:
             return None
@@ -768,7 +769,7 @@ class HandoverController:
             f"control loop: {stats['cycles']} cycles at {stats['rate_node_clock_hz']:.1f} Hz "
             f"(node clock), {stats['rate_wall_clock_hz']:.1f} per wall second, period p99 "
             f"{stats['period_p99_s'] * 1e3:.2f} ms, max {stats['period_max_s'] * 1e3:.2f} ms, "
-            f"{stats['late_cycles']} late"
+            f"{stats['late_cycles']} late; {self.rate.cpu.per_cycle_summary(stats['cycles'])}"
         )
 
     def reset(self, reason: str = "reset") -> None:
@@ -814,6 +815,8 @@ class HandoverController:
             return None
         late = last is not None and now - last > LATE_PERIODS * self._period_s
         self.rate.record(now, late)
+        cpu = self.rate.cpu  # where the cycle's CPU time goes (the rate summary)
+        cpu.start()
         config = self.config
         joints_fresh = self._fresh(self._joints_received_s, config.joint_state_timeout_s, now)
         moving = self._state in (State.RUNNING, State.REACHED)
@@ -835,7 +838,9 @@ class HandoverController:
         envelope = self._envelope
         if moving:
             x, v, elapsed, q_target, target_velocity = self._step_motion(dt, now)
+            cpu.lap("DMP and IK")
             q = envelope.filter(q_target, dt, target_velocity)
+            cpu.lap("envelope")
             if envelope.status != EnvelopeStatus.TRACKING:
                 self.limits_hit += 1
             self._setpoint_x, self._setpoint_v, self._time_from_start = x, v, elapsed
@@ -845,6 +850,7 @@ class HandoverController:
                 preview_stamps, preview_positions = self._preview(now, x, q)
             else:
                 preview_stamps, preview_positions = self._no_preview()
+            cpu.lap("preview")
         elif not joints_fresh and envelope.status == EnvelopeStatus.HOLDING:
             self._hold_phase = HoldPhase.PAUSED  # robot unknown: the driver holds the setpoint
             return None
@@ -858,7 +864,7 @@ class HandoverController:
                 self._hold_phase = HoldPhase.AT_REST
         self._q_command = q
         self._last_stamp_s = now
-        return Setpoint(
+        setpoint = Setpoint(
             stamp=now,
             time_from_start=self._time_from_start,
             positions=q,
@@ -870,6 +876,8 @@ class HandoverController:
             preview_stamps=preview_stamps,
             preview_positions=preview_positions,
         )
+        cpu.lap("rest of the tick")
+        return setpoint
 
     def _no_preview(self) -> tuple[np.ndarray, np.ndarray]:
         self._preview_stamps = _NO_PREVIEW_STAMPS

@@ -98,11 +98,15 @@ class CycleWindow:
     nominal_period_s : float
         The loop's period, s.
     late_factor : float
-        A callback is late when its node-clock period exceeds ``late_factor`` nominal periods.
+        A callback is late when its node-clock period exceeds ``late_factor`` callback periods.
+    callback_period_s : float or None
+        The period of the loop's callbacks, s, where it is longer than the cycle's (a callback
+        that runs several cycles each time); None: ``nominal_period_s``.
     """
 
     nominal_period_s: float
     late_factor: float = 2.0
+    callback_period_s: float | None = None
     callbacks: int = 0
     cycles: int = 0
     late: int = 0
@@ -121,7 +125,8 @@ class CycleWindow:
         if self.start_ns is None or self.last_ns is None or now_ns < self.last_ns:
             self.start_ns = self.last_ns = now_ns  # the first, or the clock went back: restart
             return
-        if (now_ns - self.last_ns) * 1e-9 > self.late_factor * self.nominal_period_s:
+        period_s = self.callback_period_s or self.nominal_period_s
+        if (now_ns - self.last_ns) * 1e-9 > self.late_factor * period_s:
             self.late += 1
         self.last_ns = now_ns
         self.cycles += int(cycles)

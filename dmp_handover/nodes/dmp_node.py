@@ -607,12 +607,17 @@ class DmpNode(Node):
             self._throttled.warning(
                 f"human/hand in frame '{msg.header.frame_id}', expected '{self._frame}': dropped")
             return
+        cpu = self._controller.rate.cpu
+        cpu.start()
         p = msg.pose.position
         self._controller.observe_hand((p.x, p.y, p.z), self._stamp_s(msg.header.stamp),
                                       self._now_s())  # fmt: skip
         self._log_events()
+        cpu.lap("human/hand")
 
     def _on_joint_states(self, msg: JointState) -> None:
+        cpu = self._controller.rate.cpu
+        cpu.start()
         names = msg.name
         if self._to_model_names is not None:
             names = [self._to_model_names.get(n, n) for n in names]
@@ -620,6 +625,7 @@ class DmpNode(Node):
             names, msg.position, self._stamp_s(msg.header.stamp), self._now_s()
         )
         self._log_events()
+        cpu.lap("joint_states")
 
     # ------------------------------------------------------------------ services
     def _on_start(self, request: Trigger.Request, response: Trigger.Response):
@@ -780,7 +786,10 @@ class DmpNode(Node):
         self._cycles.record(now_ns)
         self._log_events()
         if setpoint is not None:
+            cpu = self._controller.rate.cpu
+            cpu.start()
             self._publish(setpoint, now_ns)
+            cpu.lap("publishing")
 
     def _publish(self, setpoint: Setpoint, stamp_ns: int) -> None:
         """The setpoint on ``command_topic`` (by ``output``) and ``dmp/cartesian_setpoint``,

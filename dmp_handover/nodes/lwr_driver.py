@@ -39,6 +39,13 @@ last one (so that a coarse ``/clock`` under ``use_sim_time`` integrates correctl
 once. Time going back resets the time base without integrating (and the arm holds its command,
 whose times belonged to the old time line); a jump forward of more than ``max_catch_up_s``
 integrates that much and skips the rest.
+
+The timer runs every cycle, or every ``state_period`` where that is longer: then a command
+first integrates the cycles up to its receipt under the command it replaces, so that each
+command governs the cycles after it came, as with a timer every cycle, and a late callback
+applies no command to the time before it came. The arm moves the same, with one wake-up per
+state instead of one per cycle (a node process's wake-up costs 0.2-0.3 ms of CPU on a virtual
+machine: docs/performance.md).
 """
 
 from __future__ import annotations
@@ -95,7 +102,8 @@ PARAMETERS = (
         "joint_states and lwr/ee_pose at most this often on the node clock, s (the first "
         "cycle at or past it; as ros2_control's state publish rate): a consumer that closes "
         "no loop on them needs fewer than one per cycle, and each costs its subscribers a "
-        "wake-up; 0 = every cycle",
+        "wake-up; 0 = every cycle. Longer than cycle_period, it is also the timer's period "
+        "(each command integrates the cycles up to its receipt first)",
         low=0.0,
         high=1.0,
         read_only=True,
@@ -229,7 +237,13 @@ class LwrDriver(Node):
         self.rejected_commands = 0
         self._command_ns: int | None = None  # node time of the last accepted command
         self._last_refusal = ""
-        self._window = CycleWindow(self._cycle_ns * 1e-9)
+        # the timer: every cycle, or every state (in whole cycles) where that is longer; then
+        # each command integrates the cycles up to its receipt first (_on_trajectory)
+        self._timer_ns = max(1, -(-self._state_period_ns // self._cycle_ns)) * self._cycle_ns
+        self._catch_up_on_command = self._timer_ns > self._cycle_ns
+        self._pending_cycles = 0  # cycles integrated since the last timer callback
+        self._pending_skipped_s = 0.0  # clock jumps skipped since then
+        self._window = CycleWindow(self._cycle_ns * 1e-9, callback_period_s=self._timer_ns * 1e-9)
         self._window_counts = {"accepted": 0, "rejected": 0, "at_position_limit": 0,
                                "at_velocity_limit": 0, "at_acceleration_limit": 0}  # fmt: skip
         self._command_timeout_ns = round(float(values["command_timeout_s"]) * 1e9)
@@ -244,7 +258,7 @@ class LwrDriver(Node):
         self.subscription = self.create_subscription(
             JointTrajectory, "lwr/joint_trajectory", self._on_trajectory, 10
         )
-        self.timer = self.create_timer(self._cycle_ns * 1e-9, self._on_cycle)
+        self.timer = self.create_timer(self._timer_ns * 1e-9, self._on_cycle)
         self.robot_description_publisher = None
         if values["publish_robot_description"]:
             latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -327,6 +341,8 @@ class LwrDriver(Node):
             self._last_refusal = str(exc)
             self._throttled.error(f"lwr/joint_trajectory refused, holding the last command: {exc}")
             return
+        if self._catch_up_on_command and self._time_ns is not None and now_ns >= self._time_ns:
+            self._integrate_to(now_ns)  # the cycles before its receipt: the command it replaces
         self._command = command
         self._command_ns = now_ns
         self.accepted_commands += 1
@@ -341,6 +357,7 @@ class LwrDriver(Node):
             return
         if self._time_ns is None or now_ns < self._time_ns:
             self._window.record(now_ns, 0)
+            self._pending_cycles, self._pending_skipped_s = 0, 0.0
             if self._time_ns is not None:
                 # The command's times belong to the old time line: hold where it was.
                 self._command = JointCommand.setpoint(self._command.sample(self._time_ns)[0])
@@ -348,30 +365,39 @@ class LwrDriver(Node):
             self._time_ns = now_ns
             self._publish()
             return
+        if not self._integrate_to(now_ns) and not self._pending_cycles:
+            return
+        skipped_s = self._pending_skipped_s
+        self._window.record(now_ns, self._pending_cycles, skipped_s)
+        self._pending_cycles, self._pending_skipped_s = 0, 0.0
+        self._count_limits()
+        # (a clock that went back published above, and reset the state's time with it)
+        if self._state_ns is None or skipped_s \
+                or self._time_ns - self._state_ns >= self._state_period_ns:
+            self._publish()
+
+    def _integrate_to(self, now_ns: int) -> int:
+        """Integrate the whole cycles from the arm's time up to ``now_ns`` under the command in
+        force (at most ``max_catch_up_s``: the rest of a longer jump is skipped); the number of
+        cycles integrated."""
         cycles = (now_ns - self._time_ns) // self._cycle_ns
         if cycles <= 0:
-            return
-        limit = max(1, self._max_catch_up_ns // self._cycle_ns)
-        skipped = cycles > limit
+            return 0
+        integrated = min(cycles, max(1, self._max_catch_up_ns // self._cycle_ns))
         if self._feedforward:  # the catch-up cycles in one call (on floats: see follow_cycles)
-            self.dynamics.follow_cycles(self._command, self._time_ns, min(cycles, limit),
-                                        self._cycle_ns)  # fmt: skip
-            self._time_ns += min(cycles, limit) * self._cycle_ns
+            self.dynamics.follow_cycles(self._command, self._time_ns, integrated, self._cycle_ns)
+            self._time_ns += integrated * self._cycle_ns
         else:
-            for _ in range(min(cycles, limit)):
+            for _ in range(integrated):
                 self.dynamics.step(self._command.sample(self._time_ns)[0], self._no_velocity)
                 self._time_ns += self._cycle_ns
-        jump_s = 0.0
-        if skipped:
+        if integrated < cycles:
             jump_s = (now_ns - self._time_ns) * 1e-9
             self._throttled.warning(f"clock jumped {jump_s:.3f} s ahead: skipped")
             self._time_ns = now_ns
-        self._window.record(now_ns, min(cycles, limit), jump_s)
-        self._count_limits()
-        # (a clock that went back published above, and reset the state's time with it)
-        if self._state_ns is None or skipped \
-                or self._time_ns - self._state_ns >= self._state_period_ns:
-            self._publish()
+            self._pending_skipped_s += jump_s
+        self._pending_cycles += integrated
+        return integrated
 
     # -- diagnostics -----------------------------------------------------------------------------
     def _count_limits(self) -> None:

@@ -52,6 +52,38 @@ def process_cpu_seconds(pid: int) -> float | None:
         return None
 
 
+def process_wait_seconds(pid: int) -> float | None:
+    """Time (s) the threads of process ``pid`` have spent runnable but waiting for a CPU so
+    far (the run queue: the second field of ``/proc/PID/task/TID/schedstat``, Linux); None where
+    the process has ended or the system does not say. Threads that ended are not counted."""
+    total = 0
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return None
+    for task in tasks:
+        try:
+            total += int((task / "schedstat").read_text().split()[1])
+        except (OSError, IndexError, ValueError):
+            continue  # a thread that ended meanwhile
+    return total * 1e-9 if tasks else None
+
+
+def machine_cpu_seconds() -> dict[str, float] | None:
+    """The machine's CPU time so far (s, summed over its CPUs) by what it went to: ``busy``
+    (user, nice, system, irq, softirq), ``idle`` (idle, iowait) and ``steal`` (what the
+    hypervisor gave other machines while this one had work); None where ``/proc/stat`` does
+    not say (not Linux)."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
+    except (OSError, IndexError, ValueError):
+        return None
+    user, nice, system, idle, iowait, irq, softirq, steal = fields
+    tick = os.sysconf("SC_CLK_TCK")
+    return {"busy": (user + nice + system + irq + softirq) / tick, "idle": (idle + iowait) / tick,
+            "steal": steal / tick}  # fmt: skip
+
+
 def can_renice(niceness: int) -> bool:
     """Whether a process started here may run at ``niceness`` (a negative one, a higher
     priority, needs root or CAP_SYS_NICE): ``nice -n N nice`` prints N when it took effect."""
@@ -101,6 +133,10 @@ class ProcessGraph:
     def cpu_seconds(self) -> dict[str, float | None]:
         """Node name -> :func:`process_cpu_seconds` of its process."""
         return {name: process_cpu_seconds(p.pid) for name, p in self.processes.items()}
+
+    def wait_seconds(self) -> dict[str, float | None]:
+        """Node name -> :func:`process_wait_seconds` of its process."""
+        return {name: process_wait_seconds(p.pid) for name, p in self.processes.items()}
 
     def spin_for(self, seconds: float) -> None:
         """Let the processes run for ``seconds``; raise if one of them ends meanwhile."""

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import re
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration.config import node_parameters
 from dmp_handover.orchestration.graph import build_graph
-from dmp_handover.orchestration.processes import ProcessGraph
+from dmp_handover.orchestration.processes import ProcessGraph, machine_cpu_seconds
 from dmp_handover.recordings.contract import INFO_TOPIC, SKELETON_TOPIC
 
 _RATE_LINE = re.compile(
@@ -17,6 +18,8 @@ _RATE_LINE = re.compile(
     r"(?P<wall>[\d.]+) per wall second, period p99 (?P<p99>[\d.]+) ms, max (?P<max>[\d.]+) ms, "
     r"(?P<late>\d+) late"
 )
+#: The rest of that line: where the loop's CPU time went, per cycle (CpuLedger).
+_CPU_LINE = re.compile(r"control loop: .*; CPU per cycle \(us\): (?P<parts>.*)$", re.MULTILINE)
 
 
 #: ``demo.realtime_clock`` values: the graph on the system clock (no ``/clock``; the replay
@@ -125,8 +128,10 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
                                        + (setup.receiver_onset_ns - setup.first_ns) * 1e-9)
             if cpu_before is None and playing_at_s is not None and time.time() >= playing_at_s:
                 cpu_before, wall_before = _cpu_seconds(graphs), time.monotonic()
+                waits_before, machine_before = _wait_seconds(graphs), machine_cpu_seconds()
             time.sleep(0.02)
         cpu_after, wall_after = _cpu_seconds(graphs), time.monotonic()
+        waits_after, machine_after = _wait_seconds(graphs), machine_cpu_seconds()
         if replay_process.returncode != 0:
             raise RuntimeError(f"bag_replay ended with status {replay_process.returncode} "
                                f"(logs in {logs})")  # fmt: skip
@@ -148,15 +153,21 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     stats = {"cycles": int(cycles), "late_cycles": int(late), "rate_node_clock_hz": float(rate),
              "rate_wall_clock_hz": float(wall), "period_p99_s": float(p99) * 1e-3,
              "period_max_s": float(peak) * 1e-3, "clock": clock}  # fmt: skip
+    per_cycle = _CPU_LINE.findall(text)
+    if per_cycle:
+        stats["dmp_cpu_per_cycle_us"] = {
+            name: float(value) for name, _, value in
+            (part.rpartition(" ") for part in per_cycle[-1].strip().split(", "))
+        }  # fmt: skip
     if on_system_clock:
         stats["time_origin_ns"] = replay_time_origin_ns(graphs[1].logs["bag_replay"],
                                                         setup.first_ns)  # fmt: skip
     if cpu_before is not None and wall_after > wall_before:
-        stats["cpu_share"] = {
-            name: round((cpu_after[name] - cpu_before[name]) / (wall_after - wall_before), 3)
-            for name in cpu_after
-            if cpu_after.get(name) is not None and cpu_before.get(name) is not None
-        }
+        wall = wall_after - wall_before
+        stats["cpu_share"] = _shares(cpu_before, cpu_after, wall)
+        stats["cpu_wait_share"] = _shares(waits_before, waits_after, wall)
+        if machine_before is not None and machine_after is not None:
+            stats["machine_share"] = _shares(machine_before, machine_after, wall)
     return stats, dmp, formulation_label(dmp)
 
 
@@ -220,6 +231,22 @@ def _playing(log) -> bool:
         return "started playing" in log.read_text()
     except OSError:
         return False
+
+
+def _shares(before: Mapping[str, float | None], after: Mapping[str, float | None],
+            wall_s: float) -> dict[str, float]:  # fmt: skip
+    """Per key, the time counted between ``before`` and ``after`` as a share of ``wall_s``
+    (cores): keys with a value on both sides."""
+    return {name: round((after[name] - before[name]) / wall_s, 3) for name in after
+            if after.get(name) is not None and before.get(name) is not None}  # fmt: skip
+
+
+def _wait_seconds(graphs: list[ProcessGraph]) -> dict[str, float | None]:
+    """Node name -> seconds its process's threads waited for a CPU so far, over every graph."""
+    waited: dict[str, float | None] = {}
+    for graph in graphs:
+        waited.update(graph.wait_seconds())
+    return waited
 
 
 def _cpu_seconds(graphs: list[ProcessGraph]) -> dict[str, float | None]:
