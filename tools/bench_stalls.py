@@ -22,13 +22,15 @@ def _floats(text: str) -> list[float]:
     return [float(v) for v in text.split(",") if v.strip()]
 
 
-def _tick_cost_us(dmp, kinematics, preview_s: float, rounds: int = 3) -> tuple[float, float]:
+def _tick_cost_us(dmp, kinematics, preview_s: float,
+                  rounds: int = 3) -> tuple[float, float, dict[str, float]]:  # fmt: skip
     """The controller's median and mean time per tick (us) over a 1 s motion toward a still
-    hand, each the median of ``rounds`` runs."""
+    hand at 500 Hz, each the median of ``rounds`` runs, and the tick's CPU by piece of work
+    (us per tick, the controller's CpuLedger, median of the rounds)."""
     from dmp_handover.control import ControllerConfig, HandoverController
 
     hand = np.array([0.7, -0.05, -0.4])
-    medians, means = [], []
+    medians, means, pieces = [], [], []
     for _ in range(rounds):
         c = HandoverController(dmp, kinematics, ControllerConfig(auto_start=False,
                                                                  preview_s=preview_s))
@@ -48,7 +50,9 @@ def _tick_cost_us(dmp, kinematics, preview_s: float, rounds: int = 3) -> tuple[f
             q = setpoint.positions
         medians.append(float(np.median(spent)) * 1e6)
         means.append(float(np.mean(spent)) * 1e6)
-    return float(np.median(medians)), float(np.median(means))
+        pieces.append({name: ns * 1e-3 / len(spent) for name, ns in c.rate.cpu.spent_ns.items()})
+    split = {name: float(np.median([p.get(name, 0.0) for p in pieces])) for name in pieces[0]}
+    return float(np.median(medians)), float(np.median(means)), split
 
 
 def main() -> int:
@@ -78,9 +82,13 @@ def main() -> int:
         print(f"{name}:\n\n{format_stall_table(rows)}\n")
     off = _tick_cost_us(dmp, kinematics, 0.0)
     on = _tick_cost_us(dmp, kinematics, 0.2)
-    print("| controller tick | median (us) | mean (us) |\n|---|---|---|")
-    print(f"| preview off | {off[0]:.0f} | {off[1]:.0f} |")
-    print(f"| preview 0.2 s | {on[0]:.0f} | {on[1]:.0f} |")
+    names = list(on[2])
+    print("| controller tick at 500 Hz | median (us) | mean (us) | "
+          + " | ".join(f"{name} (CPU, us)" for name in names) + " |")
+    print("|---|---|---|" + "---|" * len(names))
+    for label, cost in (("preview off", off), ("preview 0.2 s", on)):
+        print(f"| {label} | {cost[0]:.0f} | {cost[1]:.0f} | "
+              + " | ".join(f"{cost[2].get(name, 0.0):.0f}" for name in names) + " |")
     return 0
 
 

@@ -230,15 +230,17 @@ def format_table(report: dict[str, Any]) -> str:
 
 
 #: The columns of :func:`format_cycle_table`: dmp_node's CPU per cycle by what it went to.
-CYCLE_PARTS = ("DMP and IK", "envelope", "preview", "rest of the tick", "publishing",
-               "joint_states", "human/hand", "executor", "other threads")  # fmt: skip
+CYCLE_PARTS = ("DMP and IK", "envelope", "preview", "rest of the tick", "timer callback",
+               "publishing", "joint_states", "human/hand", "executor",
+               "other threads")  # fmt: skip
 
 
 def format_cycle_table(report: dict[str, Any]) -> str:
     """Where dmp_node's control cycle went in each real-time run, as a Markdown table: CPU per
     cycle (us) of the loop thread by piece of work (the controller's tick: the DMP step and the
-    IK, the safety envelope, the preview, the rest of the tick; the node: publishing, the
-    subscriptions), the rest of that thread (the executor), the process's other threads (the
+    IK, the safety envelope, the preview, the rest of the tick; the node: the rest of its timer
+    callback, publishing, the subscriptions), the rest of that thread (the executor: taking the
+    events, the other timers), the process's other threads (the
     middleware's), their sum, and the time the loop thread waited for a CPU while it had work.
     The last column is the sum times the rate held: the cores the process used. A slower loop
     does more per cycle (the IK catches up along the DMP's path in steps of the nominal

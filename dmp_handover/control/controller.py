@@ -794,6 +794,8 @@ class HandoverController:
     def tick(self, now: float) -> Setpoint | None:
         """One control cycle at ``now``: the setpoint meant for ``now``, or None (nothing to
         send: idle, paused, or no time passed since the last setpoint)."""
+        cpu = self.rate.cpu  # where the cycle's CPU time goes (the rate summary)
+        cpu.start()
         now = float(now)
         if now == self._last_tick_s:  # the same clock reading again (a timer run twice): no
             return None  # time passed, not a cycle
@@ -815,8 +817,6 @@ class HandoverController:
             return None
         late = last is not None and now - last > LATE_PERIODS * self._period_s
         self.rate.record(now, late)
-        cpu = self.rate.cpu  # where the cycle's CPU time goes (the rate summary)
-        cpu.start()
         config = self.config
         joints_fresh = self._fresh(self._joints_received_s, config.joint_state_timeout_s, now)
         moving = self._state in (State.RUNNING, State.REACHED)

@@ -774,6 +774,8 @@ class DmpNode(Node):
 
     # ------------------------------------------------------------------ control loop
     def _on_control_tick(self) -> None:
+        cpu = self._controller.rate.cpu  # where the cycle's CPU time goes (the rate summary)
+        cpu.start()
         now_ns = self.get_clock().now().nanoseconds
         if now_ns == self._last_tick_ns:  # the timer run twice at one clock reading (the
             return  # EventsExecutor on simulated time): no time passed, no cycle
@@ -782,12 +784,12 @@ class DmpNode(Node):
         if self._start_at_ns is not None and now_ns > 0:
             self._controller.schedule_start(self.controller_seconds(self._start_at_ns))
             self._start_at_ns = None
-        setpoint = self._controller.tick(now)
+        cpu.lap("timer callback")
+        setpoint = self._controller.tick(now)  # its own pieces (from here)
         self._cycles.record(now_ns)
         self._log_events()
+        cpu.lap("timer callback")  # (from the tick's last piece)
         if setpoint is not None:
-            cpu = self._controller.rate.cpu
-            cpu.start()
             self._publish(setpoint, now_ns)
             cpu.lap("publishing")
 
