@@ -163,8 +163,9 @@ def test_a_motion_runs_reaches_the_hand_and_reset_returns_to_idle(dmp, kinematic
 
 def test_a_scheduled_start_fires_once_at_the_first_tick_at_or_after_its_time(dmp, kinematics):
     """``schedule_start``: the motion starts at the first tick at or after the time (none
-    before), as a start called there would; once (reset does not re-arm it); a start refused
-    there (inputs not fresh) is tried again each tick, warned about once; None disarms."""
+    before), its time counted from the scheduled time; once (reset does not re-arm it); a
+    start refused there (inputs not fresh) is tried again each tick, warned about once; None
+    disarms."""
     w = World(dmp, kinematics)
     w.c.schedule_start(0.0515)  # between two ticks of the 2 ms loop
     w.run(0.05)
@@ -172,10 +173,9 @@ def test_a_scheduled_start_fires_once_at_the_first_tick_at_or_after_its_time(dmp
     w.tick(0.052)
     assert w.c.state is State.RUNNING and "scheduled" in w.c.state_reason
     assert w.c.scheduled_start is None
-    w.run(0.02)
-    first = w.setpoints[0]
-    assert first.stamp == pytest.approx(0.054)  # the next tick: the first with time to move
-    assert first.time_from_start == pytest.approx(0.002)
+    first = w.setpoints[0]  # that tick is the motion's first cycle, 0.5 ms into it
+    assert first.stamp == pytest.approx(0.052)
+    assert first.time_from_start == pytest.approx(0.0005)
     w.c.reset("test")
     w.run(0.1)
     assert w.c.state is State.IDLE  # fired once: not re-armed by the reset
@@ -199,6 +199,41 @@ def test_a_scheduled_start_fires_once_at_the_first_tick_at_or_after_its_time(dmp
     assert w.c.state is State.IDLE
     with pytest.raises(ValueError, match="start time"):
         w.c.schedule_start(math.nan)
+
+
+def test_a_scheduled_start_keeps_its_time_when_the_first_tick_comes_late(dmp, kinematics):
+    """A start scheduled at 51.5 ms, the loop at 500 Hz, at 100 Hz, and at 500 Hz stalled
+    until 0.15 s (its first tick 98.5 ms late): the DMP's setpoint is the 500 Hz run's at every
+    tick within 1 mm, from the first tick on (the motion's time runs from the scheduled time,
+    not from the tick; started at the tick, the stalled run's motion would run 98.5 ms behind,
+    centimetres at the reach's speed). A first tick later than a gap's catch-up (0.2 s at 500
+    Hz) starts the motion there."""
+
+    def scheduled(period, first_tick, until=1.2):
+        w = World(dmp, kinematics, hand=reach(), rate_hz=1.0 / period)
+        w.c.schedule_start(0.0515)
+        w.advance(0.05)
+        for t in np.arange(round(first_tick / period), round(until / period) + 1) * period:
+            w.tick(round(float(t), 9))
+        return w
+
+    reference = scheduled(PERIOD_S, PERIOD_S)
+    t_ref = np.array([s.stamp for s in reference.setpoints])
+    x_ref = np.array([s.position for s in reference.setpoints])
+    moved = float(np.linalg.norm(x_ref[-1] - x_ref[0]))
+    assert moved > 0.1  # the reach moved the setpoint by decimetres
+    for period, first_tick in ((0.01, 0.06), (PERIOD_S, 0.15)):
+        w = scheduled(period, first_tick)
+        t = np.array([s.stamp for s in w.setpoints])
+        x = np.array([s.position for s in w.setpoints])
+        assert t[0] == pytest.approx(first_tick)
+        assert w.setpoints[0].time_from_start == pytest.approx(first_tick - 0.0515)
+        x_at = np.column_stack([np.interp(t, t_ref, x_ref[:, j]) for j in range(3)])
+        assert float(np.linalg.norm(x - x_at, axis=1).max()) <= TOOL_TOLERANCE_M
+        _within_limits(kinematics, w.setpoints)
+    late = scheduled(PERIOD_S, 0.3)  # started at the tick: its first setpoint the next one's
+    assert late.setpoints[0].stamp == pytest.approx(0.302)
+    assert late.setpoints[0].time_from_start == pytest.approx(PERIOD_S)
 
 
 def test_reached_needs_the_dmp_done_near_the_goal_and_at_rest(dmp, kinematics):

@@ -415,11 +415,13 @@ class HandoverController:
     def schedule_start(self, at_s: float | None) -> None:
         """Start a motion at ``at_s`` (the controller's clock), once; None disarms.
 
-        The first :meth:`tick` at or after ``at_s`` while ``idle`` calls :meth:`start` for that
-        tick: a start at a known time (a recording's receiver onset, an experiment's cue)
-        without a service call's latency. A start refused there (an input not fresh yet) is
-        tried again at every tick until it succeeds or is disarmed, with one warning per
-        reason. It fires once: :meth:`reset` does not re-arm it.
+        The first :meth:`tick` at or after ``at_s`` while ``idle`` calls :meth:`start` for
+        ``at_s``: a start at a known time (a recording's receiver onset, an experiment's cue)
+        without a service call's latency, the motion's time counted from ``at_s`` however late
+        that tick comes (up to a gap's catch-up, :data:`MAX_GAP_STEPS` periods; a later one
+        starts at the tick). A start refused there (an input not fresh yet) is tried again at
+        every tick until it succeeds or is disarmed, with one warning per reason, and then
+        starts at that tick. It fires once: :meth:`reset` does not re-arm it.
         """
         if at_s is not None:
             at_s = float(at_s)
@@ -698,12 +700,16 @@ class HandoverController:
         self._joints_received_s = measured
 
     # ------------------------------------------------------------------ commands
-    def start(self, now: float, reason: str = "start") -> tuple[bool, str]:
+    def start(self, now: float, reason: str = "start",
+              motion_start: float | None = None) -> tuple[bool, str]:  # fmt: skip
         """Start a motion from where the arm is toward the latest goal.
 
         x0 is the forward kinematics of the measured joints (where the tool really is), or of
         the setpoint held when a motion resumes from ``holding`` with the setpoints published
-        all along (the stream then goes on without a step). Returns ``(started, message)``.
+        all along (the stream then goes on without a step). The inputs must be fresh at
+        ``now``; the motion's time runs from ``motion_start`` (s, at most ``now``; default
+        ``now``): a start meant for an earlier time (:meth:`schedule_start`) whose first tick
+        came late. Returns ``(started, message)``.
         """
         if self._state in (State.RUNNING, State.REACHED):
             return False, "a motion is already running (reset first)"
@@ -725,11 +731,12 @@ class HandoverController:
         if self._timing == "coupled":
             coupling = Coupling(TimingCoupler(float(self._dmp.tau), self._arrival_u),
                                 self._arrivals)  # fmt: skip
-        self._motion = ClockedMotion(self._dmp, x0, now, self._grid_s, self._goals,
+        origin = float(now) if motion_start is None else min(float(motion_start), float(now))
+        self._motion = ClockedMotion(self._dmp, x0, origin, self._grid_s, self._goals,
                                      coupling=coupling)  # fmt: skip
         if not resume:
             self._envelope.reset(q)
-            self._last_stamp_s = float(now)
+            self._last_stamp_s = origin
         self._q_command = q
         self._q_ik = q.copy()
         # Palm toward the partner: the horizontal direction from the tool to the goal
@@ -984,8 +991,15 @@ class HandoverController:
         return np.array(stamps), np.array(positions)
 
     def _start_as_scheduled(self, now: float) -> None:
+        """The scheduled start, at the first tick at or after its time: the motion's clock
+        starts at the scheduled time, so that a first tick that comes late (a loop that stalled
+        or runs slow) does not delay the whole motion; its first cycle catches up along the
+        DMP's path as after any gap. A tick later than a gap's catch-up covers
+        (:data:`MAX_GAP_STEPS` periods), or a start refused before (the inputs were not fresh),
+        starts the motion at the tick."""
         at = self._scheduled_start_s
-        ok, message = self.start(now, f"scheduled at {at:.3f} s")
+        on_time = not self._schedule_refusal and now - at <= MAX_GAP_STEPS * self._period_s
+        ok, message = self.start(now, f"scheduled at {at:.3f} s", at if on_time else None)
         if ok:
             self._scheduled_start_s, self._schedule_refusal = None, ""
         elif message != self._schedule_refusal:

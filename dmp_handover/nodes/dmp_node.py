@@ -213,8 +213,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         "start_time_s", 0.0,
         "start a motion at this node-clock time (s since the clock's epoch: the recording's "
         "time under use_sim_time), once, as dmp/start would at that cycle but without a "
-        "service call's latency (a refused start is tried again each cycle); 0: none. Set it "
-        "again to arm it again", 0.0, 1.0e10,
+        "service call's latency, the motion's time counted from it even if the first cycle "
+        "after it comes late (a refused start is tried again each cycle and then starts at "
+        "that cycle); 0: none. Set it again to arm it again", 0.0, 1.0e10,
     ),
     ParameterSpec(
         "onset_speed_mps", _DEFAULTS.onset_speed_mps,
