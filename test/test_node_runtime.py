@@ -99,3 +99,21 @@ def test_cpu_ledger_puts_each_piece_of_work_under_its_name():
     ledger.reset()
     assert ledger.totals_s()["executor"] < tick
     assert "DMP and IK" not in ledger.totals_s()
+
+
+def test_the_per_cycle_summary_reads_back_from_a_log_line():
+    """The real-time bench reads dmp_node's log line back: every piece, the executor, the
+    other threads and the waiting, at the microseconds per cycle the line printed."""
+    from dmp_handover.control.rate import CpuLedger, parse_per_cycle_summary
+
+    ledger = CpuLedger()
+    ledger.start()
+    _burn(0.02)
+    ledger.lap("rest of the tick")
+    summary = ledger.per_cycle_summary(4)
+    line = f"[INFO] [1.0] [dmp_node]: control loop: 5 cycles at 500.0 Hz ...; {summary}"
+    parsed = parse_per_cycle_summary(line)
+    expected = {name: round(seconds * 1e6 / 4) for name, seconds in ledger.totals_s().items()}
+    assert set(parsed) == set(expected) and "rest of the tick" in parsed
+    assert parsed["rest of the tick"] == expected["rest of the tick"]  # laps do not move
+    assert parse_per_cycle_summary("control loop: 5 cycles at 500.0 Hz, 0 late") is None

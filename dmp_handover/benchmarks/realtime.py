@@ -229,42 +229,42 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-#: The columns of :func:`format_cycle_table`: dmp_node's CPU per cycle by what it went to.
-CYCLE_PARTS = ("DMP and IK", "envelope", "preview", "rest of the tick", "timer callback",
-               "publishing", "joint_states", "human/hand", "executor",
-               "other threads")  # fmt: skip
-
-
 def format_cycle_table(report: dict[str, Any]) -> str:
     """Where dmp_node's control cycle went in each real-time run, as a Markdown table: CPU per
-    cycle (us) of the loop thread by piece of work (the controller's tick: the DMP step and the
-    IK, the safety envelope, the preview, the rest of the tick; the node: the rest of its timer
-    callback, publishing, the subscriptions), the rest of that thread (the executor: taking the
-    events, the other timers), the process's other threads (the
-    middleware's), their sum, and the time the loop thread waited for a CPU while it had work.
-    The last column is the sum times the rate held: the cores the process used. A slower loop
-    does more per cycle (the IK catches up along the DMP's path in steps of the nominal
+    cycle (us) by the pieces its log names (the controller's tick: the DMP step and the IK, the
+    safety envelope, the preview, the rest of the tick; the node: the rest of its timer
+    callback, publishing, the subscriptions; the rest of the loop thread, the executor: taking
+    the events, the other timers; the process's other threads, the middleware's), the largest
+    over the runs first, their sum, and the time the loop thread waited for a CPU while it had
+    work. The last column is the sum times the rate held: the cores the process used. A slower
+    loop does more per cycle (the IK catches up along the DMP's path in steps of the nominal
     period), so a cycle's cost at 500 Hz is not these columns'."""
+    from dmp_handover.control.rate import WAITING
+
+    runs = [(row, row["realtime"]) for row in report["rows"]
+            if (row.get("realtime") or {}).get("dmp_cpu_per_cycle_us")]  # fmt: skip
+    names: dict[str, float] = {}
+    for _, rt in runs:
+        for name, us in rt["dmp_cpu_per_cycle_us"].items():
+            if name != WAITING:
+                names[name] = names.get(name, 0.0) + us
+    columns = sorted(names, key=lambda name: -names[name])
     lines = [
         "dmp_node's control cycle in the real-time runs: CPU per cycle (us) from its log "
         "(CpuLedger, over the motion).",
         "",
-        "| recording | start | rate (Hz) | " + " | ".join(CYCLE_PARTS)
-        + " | CPU in all | waiting for a CPU | cores (CPU in all x rate) |",
-        "|---|---|---|" + "---|" * (len(CYCLE_PARTS) + 3),
+        "| recording | start | rate (Hz) | " + " | ".join(columns)
+        + f" | CPU in all | {WAITING} | cores (CPU in all x rate) |",
+        "|---|---|---|" + "---|" * (len(columns) + 3),
     ]
-    for row in report["rows"]:
-        rt = row.get("realtime") or {}
-        parts = rt.get("dmp_cpu_per_cycle_us")
-        if not parts:
-            continue
-        total = sum(parts.get(name, 0.0) for name in CYCLE_PARTS)
-        waiting = parts.get("waiting for a CPU")
+    for row, rt in runs:
+        parts = rt["dmp_cpu_per_cycle_us"]
+        total = sum(parts.get(name, 0.0) for name in columns)
+        waiting = parts.get(WAITING)
         lines.append(
             f"| {Path(row['bag']).name} | {row['start']} | {rt['dmp_rate_hz']:.0f} | "
-            + " | ".join(f"{parts.get(name, 0.0):.0f}" for name in CYCLE_PARTS)
+            + " | ".join(f"{parts.get(name, 0.0):.0f}" for name in columns)
             + f" | {total:.0f} | {'-' if waiting is None else f'{waiting:.0f}'} | "
             f"{total * rt['dmp_rate_hz'] * 1e-6:.2f} |"
         )
     return "\n".join(lines)
-

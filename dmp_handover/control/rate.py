@@ -9,6 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+#: The name under which :class:`CpuLedger` reports the loop thread's time waiting for a CPU.
+WAITING = "waiting for a CPU"
+#: How :meth:`CpuLedger.per_cycle_summary` begins.
+SUMMARY_PREFIX = "CPU per cycle (us): "
 #: This thread's scheduler statistics (Linux): time on a CPU, time runnable but waiting, ns.
 _THREAD_SCHEDSTAT = Path("/proc/thread-self/schedstat")
 
@@ -66,19 +70,29 @@ class CpuLedger:
         out["other threads"] = max(0, process_ns - thread_ns) * 1e-9
         wait_ns = _thread_wait_ns()
         if wait_ns is not None and self._wait_start_ns is not None:
-            out["waiting for a CPU"] = (wait_ns - self._wait_start_ns) * 1e-9
+            out[WAITING] = (wait_ns - self._wait_start_ns) * 1e-9
         return out
 
     def per_cycle_summary(self, cycles: int) -> str:
         """``CPU per cycle (us): name N, ...`` over ``cycles`` cycles (the totals of
         :meth:`totals_s`, largest first, then the waiting)."""
         totals = self.totals_s()
-        waiting = totals.pop("waiting for a CPU", None)
+        waiting = totals.pop(WAITING, None)
         parts = [f"{name} {seconds * 1e6 / max(cycles, 1):.0f}"
                  for name, seconds in sorted(totals.items(), key=lambda item: -item[1])]
         if waiting is not None:
-            parts.append(f"waiting for a CPU {waiting * 1e6 / max(cycles, 1):.0f}")
-        return "CPU per cycle (us): " + ", ".join(parts)
+            parts.append(f"{WAITING} {waiting * 1e6 / max(cycles, 1):.0f}")
+        return SUMMARY_PREFIX + ", ".join(parts)
+
+
+def parse_per_cycle_summary(text: str) -> dict[str, float] | None:
+    """The microseconds per cycle by name from a line (a log's) that ends with
+    :meth:`CpuLedger.per_cycle_summary`; None where it has none."""
+    _, found, parts = text.rpartition(SUMMARY_PREFIX)
+    if not found:
+        return None
+    return {name: float(value) for name, _, value in
+            (part.rpartition(" ") for part in parts.strip().split(", "))}  # fmt: skip
 
 
 class RateMonitor:

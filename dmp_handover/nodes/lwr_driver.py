@@ -365,7 +365,8 @@ class LwrDriver(Node):
             self._time_ns = now_ns
             self._publish()
             return
-        if not self._integrate_to(now_ns) and not self._pending_cycles:
+        self._integrate_to(now_ns)
+        if not self._pending_cycles:  # no whole cycle since the last callback
             return
         skipped_s = self._pending_skipped_s
         self._window.record(now_ns, self._pending_cycles, skipped_s)
@@ -376,13 +377,13 @@ class LwrDriver(Node):
                 or self._time_ns - self._state_ns >= self._state_period_ns:
             self._publish()
 
-    def _integrate_to(self, now_ns: int) -> int:
+    def _integrate_to(self, now_ns: int) -> None:
         """Integrate the whole cycles from the arm's time up to ``now_ns`` under the command in
-        force (at most ``max_catch_up_s``: the rest of a longer jump is skipped); the number of
-        cycles integrated."""
+        force (at most ``max_catch_up_s``: the rest of a longer jump is skipped), counted for
+        the next timer callback's statistics."""
         cycles = (now_ns - self._time_ns) // self._cycle_ns
         if cycles <= 0:
-            return 0
+            return
         integrated = min(cycles, max(1, self._max_catch_up_ns // self._cycle_ns))
         if self._feedforward:  # the catch-up cycles in one call (on floats: see follow_cycles)
             self.dynamics.follow_cycles(self._command, self._time_ns, integrated, self._cycle_ns)
@@ -397,7 +398,6 @@ class LwrDriver(Node):
             self._time_ns = now_ns
             self._pending_skipped_s += jump_s
         self._pending_cycles += integrated
-        return integrated
 
     # -- diagnostics -----------------------------------------------------------------------------
     def _count_limits(self) -> None:

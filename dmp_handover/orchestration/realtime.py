@@ -6,7 +6,9 @@ import re
 import time
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
+from dmp_handover.control.rate import parse_per_cycle_summary
 from dmp_handover.errors import InputError
 from dmp_handover.orchestration.config import node_parameters
 from dmp_handover.orchestration.graph import build_graph
@@ -18,8 +20,6 @@ _RATE_LINE = re.compile(
     r"(?P<wall>[\d.]+) per wall second, period p99 (?P<p99>[\d.]+) ms, max (?P<max>[\d.]+) ms, "
     r"(?P<late>\d+) late"
 )
-#: The rest of that line: where the loop's CPU time went, per cycle (CpuLedger).
-_CPU_LINE = re.compile(r"control loop: .*; CPU per cycle \(us\): (?P<parts>.*)$", re.MULTILINE)
 
 
 #: ``demo.realtime_clock`` values: the graph on the system clock (no ``/clock``; the replay
@@ -114,7 +114,7 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
                                   processes=True, workdir=logs, nodes=["bag_replay"]))  # fmt: skip
         replay_process = graphs[1].processes["bag_replay"]
         deadline = time.monotonic() + 2 * timeout_s + (last_ns - setup.first_ns) * 1e-9
-        cpu_before = wall_before = playing_at_s = None
+        usage_before = playing_at_s = None
         while replay_process.poll() is None:  # bag_replay ends after the recording
             if time.monotonic() > deadline or not all(graphs[0].running().values()):
                 raise RuntimeError(f"real-time demo did not complete (logs in {logs})")
@@ -126,12 +126,10 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
                     if onset:
                         _set_parameter(watcher, "dmp_node", "start_time_s", playing_at_s
                                        + (setup.receiver_onset_ns - setup.first_ns) * 1e-9)
-            if cpu_before is None and playing_at_s is not None and time.time() >= playing_at_s:
-                cpu_before, wall_before = _cpu_seconds(graphs), time.monotonic()
-                waits_before, machine_before = _wait_seconds(graphs), machine_cpu_seconds()
+            if usage_before is None and playing_at_s is not None and time.time() >= playing_at_s:
+                usage_before = _usage(graphs)
             time.sleep(0.02)
-        cpu_after, wall_after = _cpu_seconds(graphs), time.monotonic()
-        waits_after, machine_after = _wait_seconds(graphs), machine_cpu_seconds()
+        usage_after = _usage(graphs)
         if replay_process.returncode != 0:
             raise RuntimeError(f"bag_replay ended with status {replay_process.returncode} "
                                f"(logs in {logs})")  # fmt: skip
@@ -153,21 +151,19 @@ def run_processes(cfg, names, overrides, setup, demo_cfg, out_dir):
     stats = {"cycles": int(cycles), "late_cycles": int(late), "rate_node_clock_hz": float(rate),
              "rate_wall_clock_hz": float(wall), "period_p99_s": float(p99) * 1e-3,
              "period_max_s": float(peak) * 1e-3, "clock": clock}  # fmt: skip
-    per_cycle = _CPU_LINE.findall(text)
+    per_cycle = parse_per_cycle_summary(
+        next(line for line in reversed(text.splitlines()) if "control loop: " in line))
     if per_cycle:
-        stats["dmp_cpu_per_cycle_us"] = {
-            name: float(value) for name, _, value in
-            (part.rpartition(" ") for part in per_cycle[-1].strip().split(", "))
-        }  # fmt: skip
+        stats["dmp_cpu_per_cycle_us"] = per_cycle
     if on_system_clock:
         stats["time_origin_ns"] = replay_time_origin_ns(graphs[1].logs["bag_replay"],
                                                         setup.first_ns)  # fmt: skip
-    if cpu_before is not None and wall_after > wall_before:
-        wall = wall_after - wall_before
-        stats["cpu_share"] = _shares(cpu_before, cpu_after, wall)
-        stats["cpu_wait_share"] = _shares(waits_before, waits_after, wall)
-        if machine_before is not None and machine_after is not None:
-            stats["machine_share"] = _shares(machine_before, machine_after, wall)
+    if usage_before is not None and usage_after["wall"] > usage_before["wall"]:
+        wall = usage_after["wall"] - usage_before["wall"]
+        for key, kind in (("cpu_share", "cpu"), ("cpu_wait_share", "wait"),
+                          ("machine_share", "machine")):  # fmt: skip
+            if usage_before[kind] is not None and usage_after[kind] is not None:
+                stats[key] = _shares(usage_before[kind], usage_after[kind], wall)
     return stats, dmp, formulation_label(dmp)
 
 
@@ -241,20 +237,16 @@ def _shares(before: Mapping[str, float | None], after: Mapping[str, float | None
             if after.get(name) is not None and before.get(name) is not None}  # fmt: skip
 
 
-def _wait_seconds(graphs: list[ProcessGraph]) -> dict[str, float | None]:
-    """Node name -> seconds its process's threads waited for a CPU so far, over every graph."""
-    waited: dict[str, float | None] = {}
+def _usage(graphs: list[ProcessGraph]) -> dict[str, Any]:
+    """The graph's usage so far: each node process's CPU seconds (``cpu``) and its threads'
+    seconds waiting for a CPU (``wait``), the machine's CPU seconds by kind (``machine``,
+    :func:`machine_cpu_seconds`) and the monotonic clock (``wall``)."""
+    cpu: dict[str, float | None] = {}
+    wait: dict[str, float | None] = {}
     for graph in graphs:
-        waited.update(graph.wait_seconds())
-    return waited
-
-
-def _cpu_seconds(graphs: list[ProcessGraph]) -> dict[str, float | None]:
-    """Node name -> CPU seconds used by its process so far, over every graph."""
-    used: dict[str, float | None] = {}
-    for graph in graphs:
-        used.update(graph.cpu_seconds())
-    return used
+        cpu.update(graph.cpu_seconds())
+        wait.update(graph.wait_seconds())
+    return {"cpu": cpu, "wait": wait, "machine": machine_cpu_seconds(), "wall": time.monotonic()}
 
 
 #: A topic each node creates at the end of its constructor (docs/ros_graph.md): once the
